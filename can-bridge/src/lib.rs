@@ -1,0 +1,1 @@
+//! Track commands to motor controllers over CAN.

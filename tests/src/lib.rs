@@ -1,0 +1,1 @@
+//! End-to-end tests of the whole chain live in tests/tests/.
