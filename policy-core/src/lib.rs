@@ -1,17 +1,28 @@
 //! The crawler's policy, the same on a microcontroller and on the host.
 //!
-//! Data flows observation -> [`StateStack`] -> network ([`Mlp`]) -> [`Action`] -> [`TrackCommand`].
-//! Nothing here allocates; encoding weights files needs the `alloc` feature.
+//! Data flows [`Observation`] -> [`StateStack`] -> [`Network`] -> [`Action`] -> [`TrackCommand`];
+//! [`Policy`] ties the steps together. Nothing here allocates: a [`Network`] borrows its arrays
+//! from the weights file. Writing weights files and quantising needs the `alloc` feature.
 #![no_std]
 
 #[cfg(feature = "alloc")]
 extern crate alloc;
 
 pub mod action;
+#[cfg(feature = "alloc")]
+pub mod encode;
+pub mod network;
 pub mod observation;
+pub mod policy;
 pub mod stack;
+pub mod weights;
 
 pub use action::{ACTION_TABLE, Action, N_ACTIONS, TRACK_SPEED_RAD_S, TrackCommand};
+#[cfg(feature = "alloc")]
+pub use encode::{DenseLayer, FloatNetwork, QuantiseError};
 pub use nalgebra;
+pub use network::{InputLengthError, Network};
 pub use observation::{OBS_LEN, Observation};
+pub use policy::Policy;
 pub use stack::{INPUT_LEN, STACK_LEN, StateStack};
+pub use weights::{Field, Precision, WeightsError};

@@ -1,0 +1,336 @@
+//! The validated network and its two forward passes (f32 and int8).
+
+use crate::action::{Action, N_ACTIONS};
+use crate::observation::OBS_LEN;
+use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at};
+
+/// One dense layer, borrowed from the weights file.
+#[derive(Debug, Clone, Copy)]
+pub struct Layer<'a> {
+    pub d_in: usize,
+    pub d_out: usize,
+    weights: &'a [u8],
+    bias: &'a [u8],
+    multiplier: &'a [u8],
+    shift: &'a [u8],
+}
+
+impl Layer<'_> {
+    /// The f32 weights, output-major. Meaningful for f32 networks only.
+    pub fn weights_f32(&self) -> impl Iterator<Item = f32> + '_ {
+        self.weights.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// The f32 biases. Meaningful for f32 networks only.
+    pub fn bias_f32(&self) -> impl Iterator<Item = f32> + '_ {
+        self.bias.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+}
+
+/// A multi-layer perceptron with ReLU between layers, decoded and validated from a weights file.
+/// It borrows every array from the file: nothing is copied, nothing allocated.
+#[derive(Debug, Clone)]
+pub struct Network<'a> {
+    precision: Precision,
+    stack_len: usize,
+    input_offset: &'a [u8],
+    input_scale: &'a [u8],
+    input_quant_scale: f32,
+    output_scale: f32,
+    layers: heapless::Vec<Layer<'a>, MAX_LAYERS>,
+}
+
+/// The input slice does not have the network's input width.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct InputLengthError {
+    pub expected: usize,
+    pub found: usize,
+}
+
+impl<'a> Network<'a> {
+    /// Decodes and validates a weights file. Never panics, whatever the bytes.
+    pub fn from_bytes(bytes: &'a [u8]) -> Result<Self, WeightsError> {
+        let body = weights::decode_body(bytes)?;
+        Self::validate(body)
+    }
+
+    fn validate(body: Body<'a>) -> Result<Self, WeightsError> {
+        if body.layers.is_empty() {
+            return Err(WeightsError::NoLayers);
+        }
+        let (obs_len, stack_len) = (body.obs_len as usize, body.stack_len as usize);
+        let d_in = body.layers[0].d_in as usize;
+        if obs_len != OBS_LEN || obs_len * stack_len != d_in {
+            return Err(WeightsError::InputShape { obs_len, stack_len, d_in });
+        }
+        check_f32_blob(body.input_offset, d_in, None, Field::InputOffset)?;
+        check_f32_blob(body.input_scale, d_in, None, Field::InputScale)?;
+        let int8 = body.precision == Precision::Int8;
+        for (value, field) in [(body.input_quant_scale, Field::InputQuantScale), (body.output_scale, Field::OutputScale)] {
+            if !value.is_finite() {
+                return Err(WeightsError::NonFinite { layer: None, field, index: 0 });
+            }
+            if !(value > 0.0) {
+                return Err(WeightsError::BadQuantisation { layer: None, field, index: 0 });
+            }
+        }
+        let mut layers = heapless::Vec::new();
+        let mut previous_d_out = d_in;
+        for (l, raw) in body.layers.iter().enumerate() {
+            let (d_in, d_out) = (raw.d_in as usize, raw.d_out as usize);
+            if d_in != previous_d_out {
+                return Err(WeightsError::LayerChain { layer: l, d_in, previous_d_out });
+            }
+            for width in [d_in, d_out] {
+                if width == 0 || width > MAX_WIDTH {
+                    return Err(WeightsError::TooWide { layer: l, width, max: MAX_WIDTH });
+                }
+            }
+            let layer = Some(l);
+            if int8 {
+                check_len(raw.weights, d_in * d_out, layer, Field::Weights)?;
+                check_len(raw.bias, d_out * 4, layer, Field::Bias)?;
+                check_len(raw.multiplier, d_out * 4, layer, Field::Multiplier)?;
+                check_len(raw.shift, d_out, layer, Field::Shift)?;
+                for j in 0..d_out {
+                    if i32_at(raw.multiplier, j) < 1 << 30 {
+                        return Err(WeightsError::BadQuantisation { layer, field: Field::Multiplier, index: j });
+                    }
+                    if !(1..=62).contains(&raw.shift[j]) {
+                        return Err(WeightsError::BadQuantisation { layer, field: Field::Shift, index: j });
+                    }
+                }
+            } else {
+                check_f32_blob(raw.weights, d_in * d_out, layer, Field::Weights)?;
+                check_f32_blob(raw.bias, d_out, layer, Field::Bias)?;
+                check_len(raw.multiplier, 0, layer, Field::Multiplier)?;
+                check_len(raw.shift, 0, layer, Field::Shift)?;
+            }
+            let view = Layer { d_in, d_out, weights: raw.weights, bias: raw.bias, multiplier: raw.multiplier, shift: raw.shift };
+            // Capacity equals the body's, so this cannot overflow.
+            let _ = layers.push(view);
+            previous_d_out = d_out;
+        }
+        if previous_d_out != N_ACTIONS {
+            return Err(WeightsError::OutputWidth { d_out: previous_d_out, expected: N_ACTIONS });
+        }
+        Ok(Network {
+            precision: body.precision,
+            stack_len,
+            input_offset: body.input_offset,
+            input_scale: body.input_scale,
+            input_quant_scale: body.input_quant_scale,
+            output_scale: body.output_scale,
+            layers,
+        })
+    }
+
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// How many stacked observations the network expects.
+    pub fn stack_len(&self) -> usize {
+        self.stack_len
+    }
+
+    pub fn input_len(&self) -> usize {
+        self.layers[0].d_in
+    }
+
+    pub fn layers(&self) -> &[Layer<'a>] {
+        &self.layers
+    }
+
+    /// Multiply-accumulates per forward pass.
+    pub fn macs(&self) -> usize {
+        self.layers.iter().map(|l| l.d_in * l.d_out).sum()
+    }
+
+    /// Normalisation applied to raw input `i`: (offset, scale).
+    pub fn normalisation(&self, i: usize) -> (f32, f32) {
+        (f32_at(self.input_offset, i), f32_at(self.input_scale, i))
+    }
+
+    /// Q-value per action. For int8 networks these are the integer outputs times the output scale.
+    pub fn q_values(&self, input: &[f32]) -> Result<[f32; N_ACTIONS], InputLengthError> {
+        self.check_input(input)?;
+        Ok(match self.precision {
+            Precision::F32 => self.forward_f32(input),
+            Precision::Int8 => self.forward_int8(input).map(|q| q as f32 * self.output_scale),
+        })
+    }
+
+    /// The int8 network's raw integer outputs (exact, comparable across machines).
+    /// `None` for an f32 network.
+    pub fn q_values_int8(&self, input: &[f32]) -> Result<Option<[i32; N_ACTIONS]>, InputLengthError> {
+        self.check_input(input)?;
+        Ok((self.precision == Precision::Int8).then(|| self.forward_int8(input)))
+    }
+
+    /// The greedy action. Ties go to the lower action number; a NaN output never wins, and if
+    /// every output is NaN the answer is `Stop`.
+    pub fn act(&self, input: &[f32]) -> Result<Action, InputLengthError> {
+        self.check_input(input)?;
+        Ok(match self.precision {
+            Precision::F32 => argmax(&self.forward_f32(input)),
+            Precision::Int8 => argmax(&self.forward_int8(input)),
+        })
+    }
+
+    fn check_input(&self, input: &[f32]) -> Result<(), InputLengthError> {
+        let expected = self.input_len();
+        if input.len() == expected { Ok(()) } else { Err(InputLengthError { expected, found: input.len() }) }
+    }
+
+    fn normalised(&self, input: &[f32], i: usize) -> f32 {
+        let (offset, scale) = self.normalisation(i);
+        (input[i] - offset) * scale
+    }
+
+    fn forward_f32(&self, input: &[f32]) -> [f32; N_ACTIONS] {
+        let mut a = [0.0f32; MAX_WIDTH];
+        let mut b = [0.0f32; MAX_WIDTH];
+        for (i, x) in a[..input.len()].iter_mut().enumerate() {
+            *x = self.normalised(input, i);
+        }
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let x = &a[..layer.d_in];
+            for (j, y) in b[..layer.d_out].iter_mut().enumerate() {
+                let row = &layer.weights[j * layer.d_in * 4..(j + 1) * layer.d_in * 4];
+                let z = f32_at(layer.bias, j) + dot_f32(row, x);
+                *y = if l == last { z } else { z.max(0.0) };
+            }
+            core::mem::swap(&mut a, &mut b);
+        }
+        let mut q = [0.0; N_ACTIONS];
+        q.copy_from_slice(&a[..N_ACTIONS]);
+        q
+    }
+
+    fn forward_int8(&self, input: &[f32]) -> [i32; N_ACTIONS] {
+        let mut a = [0i8; MAX_WIDTH];
+        let mut b = [0i8; MAX_WIDTH];
+        for (i, x) in a[..input.len()].iter_mut().enumerate() {
+            *x = quantise_input(self.normalised(input, i) * self.input_quant_scale);
+        }
+        let mut q = [0i32; N_ACTIONS];
+        let last = self.layers.len() - 1;
+        for (l, layer) in self.layers.iter().enumerate() {
+            let x = &a[..layer.d_in];
+            for j in 0..layer.d_out {
+                let row = &layer.weights[j * layer.d_in..(j + 1) * layer.d_in];
+                let acc = i32_at(layer.bias, j).wrapping_add(dot_i8(row, x));
+                let scaled = requantise(acc, i32_at(layer.multiplier, j), layer.shift[j]);
+                if l == last {
+                    q[j] = scaled;
+                } else {
+                    // ReLU and saturation in one clamp: activations are 0..=127.
+                    b[j] = scaled.clamp(0, i8::MAX as i32) as i8;
+                }
+            }
+            core::mem::swap(&mut a, &mut b);
+        }
+        q
+    }
+}
+
+fn check_len(blob: &[u8], expected: usize, layer: Option<usize>, field: Field) -> Result<(), WeightsError> {
+    if blob.len() == expected { Ok(()) } else { Err(WeightsError::BlobLength { layer, field, expected, found: blob.len() }) }
+}
+
+fn check_f32_blob(blob: &[u8], count: usize, layer: Option<usize>, field: Field) -> Result<(), WeightsError> {
+    check_len(blob, count * 4, layer, field)?;
+    match (0..count).find(|&i| !f32_at(blob, i).is_finite()) {
+        Some(index) => Err(WeightsError::NonFinite { layer, field, index }),
+        None => Ok(()),
+    }
+}
+
+/// Eight independent partial sums: the compiler vectorises them, and the summation order (hence
+/// the result, bit for bit) is the same on every target.
+fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
+    const LANES: usize = 8;
+    let mut acc = [0.0f32; LANES];
+    let mut w_chunks = row.chunks_exact(4 * LANES);
+    let mut x_chunks = x.chunks_exact(LANES);
+    for (w, x) in (&mut w_chunks).zip(&mut x_chunks) {
+        for k in 0..LANES {
+            acc[k] += f32_at(w, k) * x[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (k, x) in x_chunks.remainder().iter().enumerate() {
+        tail += f32_at(w_chunks.remainder(), k) * x;
+    }
+    let pairs = [acc[0] + acc[4], acc[1] + acc[5], acc[2] + acc[6], acc[3] + acc[7]];
+    (pairs[0] + pairs[2]) + (pairs[1] + pairs[3]) + tail
+}
+
+fn dot_i8(row: &[u8], x: &[i8]) -> i32 {
+    row.iter().zip(x).map(|(&w, &x)| (w as i8 as i32) * (x as i32)).fold(0i32, i32::wrapping_add)
+}
+
+/// Round to nearest and saturate to the symmetric int8 range (-127..=127).
+fn quantise_input(scaled: f32) -> i8 {
+    // Casting a float to an integer saturates and maps NaN to 0 in Rust.
+    (libm::roundf(scaled) as i32).clamp(-127, 127) as i8
+}
+
+/// acc * multiplier * 2^-shift, rounded half up, saturated to i32: the TFLite Micro / CMSIS-NN
+/// requantisation with a positive Q31 multiplier.
+pub fn requantise(acc: i32, multiplier: i32, shift: u8) -> i32 {
+    let product = acc as i64 * multiplier as i64;
+    let rounded = (product + (1i64 << (shift - 1))) >> shift;
+    rounded.clamp(i32::MIN as i64, i32::MAX as i64) as i32
+}
+
+fn argmax<T: PartialOrd + Copy>(values: &[T; N_ACTIONS]) -> Action {
+    let mut best: Option<(usize, T)> = None;
+    for (i, &v) in values.iter().enumerate() {
+        // `v == v` is false only for NaN.
+        #[allow(clippy::eq_op)]
+        let is_number = v == v;
+        if is_number && best.is_none_or(|(_, b)| v > b) {
+            best = Some((i, v));
+        }
+    }
+    best.and_then(|(i, _)| Action::from_index(i)).unwrap_or(Action::Stop)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn argmax_prefers_lower_index_and_skips_nan() {
+        let mut v = [0.0f32; N_ACTIONS];
+        v[3] = 1.0;
+        v[5] = 1.0;
+        assert_eq!(argmax(&v), Action::SpinCcw);
+        v[0] = f32::NAN;
+        assert_eq!(argmax(&v), Action::SpinCcw);
+        assert_eq!(argmax(&[f32::NAN; N_ACTIONS]), Action::Stop);
+    }
+
+    #[test]
+    fn requantise_rounds_half_up_and_saturates() {
+        // multiplier 2^30 with shift 31 is x 0.5.
+        assert_eq!(requantise(3, 1 << 30, 31), 2);
+        assert_eq!(requantise(-3, 1 << 30, 31), -1);
+        assert_eq!(requantise(i32::MAX, i32::MAX, 1), i32::MAX);
+    }
+
+    #[test]
+    fn dot_f32_matches_naive_sum_closely() {
+        let x: [f32; 19] = core::array::from_fn(|i| i as f32 * 0.25 - 2.0);
+        let w: [f32; 19] = core::array::from_fn(|i| 1.0 - i as f32 * 0.1);
+        let mut row = [0u8; 76];
+        for (i, w) in w.iter().enumerate() {
+            row[i * 4..i * 4 + 4].copy_from_slice(&w.to_le_bytes());
+        }
+        let naive: f64 = x.iter().zip(&w).map(|(&a, &b)| a as f64 * b as f64).sum();
+        assert!((dot_f32(&row, &x) as f64 - naive).abs() < 1e-5);
+    }
+}

@@ -1,0 +1,208 @@
+//! The weights file: a postcard-encoded body followed by its CRC-32.
+//!
+//! Numeric arrays travel as little-endian byte blobs, so decoding borrows them straight from the
+//! file (flash on a microcontroller) without copying or allocating. Every layer stores its weights
+//! output-major, `w[j * d_in + i]` for output j and input i (the CMSIS-NN and PyTorch order), so an
+//! output is one contiguous dot product.
+
+use core::fmt;
+
+use serde::{Deserialize, Serialize};
+
+use crate::observation::OBS_LEN;
+
+/// First four bytes of every weights file.
+pub const MAGIC: [u8; 4] = *b"CRWL";
+/// The only format version this build reads.
+pub const FORMAT_VERSION: u16 = 1;
+/// Most layers a network may have (the default has 5).
+pub const MAX_LAYERS: usize = 8;
+/// Widest layer input or output a network may have; bounds the forward pass's stack buffers.
+pub const MAX_WIDTH: usize = 256;
+const CRC_LEN: usize = 4;
+const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// How the weights are stored and the forward pass computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Precision {
+    /// f32 weights and biases, f32 arithmetic.
+    F32,
+    /// int8 weights, int32 biases and accumulators, per-output-channel requantisation
+    /// (multiplier + shift), no floating point between input and output.
+    Int8,
+}
+
+/// The encoded body. Postcard writes a `&[u8]` sequence and a byte string identically
+/// (length, then the raw bytes), so the owned encoder and the borrowing decoder agree.
+#[derive(Serialize, Deserialize)]
+pub(crate) struct Body<'a> {
+    pub magic: [u8; 4],
+    pub version: u16,
+    pub precision: Precision,
+    pub obs_len: u16,
+    pub stack_len: u16,
+    /// f32 per input: normalised = (raw - offset) * scale.
+    #[serde(borrow)]
+    pub input_offset: &'a [u8],
+    #[serde(borrow)]
+    pub input_scale: &'a [u8],
+    /// Int8: quantised input = round(normalised * input_quant_scale). F32: 1.
+    pub input_quant_scale: f32,
+    /// Int8: Q-value per unit of the last layer's integer output. F32: 1.
+    pub output_scale: f32,
+    #[serde(borrow)]
+    pub layers: heapless::Vec<LayerBody<'a>, MAX_LAYERS>,
+}
+
+#[derive(Serialize, Deserialize)]
+pub(crate) struct LayerBody<'a> {
+    pub d_in: u16,
+    pub d_out: u16,
+    /// F32: f32 x d_out x d_in. Int8: i8 x d_out x d_in.
+    #[serde(borrow)]
+    pub weights: &'a [u8],
+    /// F32: f32 x d_out. Int8: i32 x d_out, in units of the accumulator.
+    #[serde(borrow)]
+    pub bias: &'a [u8],
+    /// Int8 only: i32 x d_out, requantisation multiplier in [2^30, 2^31).
+    #[serde(borrow)]
+    pub multiplier: &'a [u8],
+    /// Int8 only: u8 x d_out, requantisation right shift in [1, 62].
+    #[serde(borrow)]
+    pub shift: &'a [u8],
+}
+
+/// Which part of a weights file an error is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Field {
+    InputOffset,
+    InputScale,
+    InputQuantScale,
+    OutputScale,
+    Weights,
+    Bias,
+    Multiplier,
+    Shift,
+}
+
+/// Why a weights file was rejected.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightsError {
+    /// Shorter than magic + CRC.
+    Truncated { len: usize, min: usize },
+    BadMagic { found: [u8; 4] },
+    /// The file was cut or corrupted after it was written.
+    CrcMismatch { stored: u32, computed: u32 },
+    /// The CRC matched but postcard could not decode the body.
+    Malformed,
+    TrailingBytes { count: usize },
+    UnsupportedVersion { found: u16, supported: u16 },
+    NoLayers,
+    TooManyLayers { count: usize, max: usize },
+    /// The first layer's input is not obs_len x stack_len, or the stack does not match the policy.
+    InputShape { obs_len: usize, stack_len: usize, d_in: usize },
+    /// A layer's input width is not the previous layer's output width.
+    LayerChain { layer: usize, d_in: usize, previous_d_out: usize },
+    OutputWidth { d_out: usize, expected: usize },
+    TooWide { layer: usize, width: usize, max: usize },
+    /// A blob has the wrong number of bytes for the declared shape. `layer` is `None` for the
+    /// network-level fields.
+    BlobLength { layer: Option<usize>, field: Field, expected: usize, found: usize },
+    NonFinite { layer: Option<usize>, field: Field, index: usize },
+    /// A requantisation multiplier or shift is out of range, or a quantisation scale is not > 0.
+    BadQuantisation { layer: Option<usize>, field: Field, index: usize },
+}
+
+impl fmt::Display for WeightsError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let at = |layer: &Option<usize>| LayerName(*layer);
+        match self {
+            Self::Truncated { len, min } => write!(f, "weights file truncated: {len} bytes, need at least {min}"),
+            Self::BadMagic { found } => write!(f, "not a weights file: magic {found:02x?}, expected {MAGIC:02x?} (\"CRWL\")"),
+            Self::CrcMismatch { stored, computed } => {
+                write!(f, "weights file corrupted: CRC-32 stored {stored:#010x}, computed {computed:#010x}")
+            }
+            Self::Malformed => write!(f, "weights file body does not decode (CRC matched: written by an incompatible encoder)"),
+            Self::TrailingBytes { count } => write!(f, "weights file has {count} unexpected bytes after the body"),
+            Self::UnsupportedVersion { found, supported } => {
+                write!(f, "weights format version {found} is not supported (this build reads version {supported})")
+            }
+            Self::NoLayers => write!(f, "weights file has no layers"),
+            Self::TooManyLayers { count, max } => write!(f, "weights file has {count} layers, at most {max} are supported"),
+            Self::InputShape { obs_len, stack_len, d_in } => write!(
+                f,
+                "input shape mismatch: {stack_len} stacked observations of {obs_len} values, first layer takes {d_in} inputs \
+                 (this build expects {OBS_LEN} values per observation)"
+            ),
+            Self::LayerChain { layer, d_in, previous_d_out } => {
+                write!(f, "layer {layer} takes {d_in} inputs but layer {} gives {previous_d_out}", layer - 1)
+            }
+            Self::OutputWidth { d_out, expected } => write!(f, "last layer gives {d_out} outputs, expected {expected} (one per action)"),
+            Self::TooWide { layer, width, max } => write!(f, "layer {layer} is {width} wide, at most {max} is supported"),
+            Self::BlobLength { layer, field, expected, found } => {
+                write!(f, "{}{field:?} has {found} bytes, its shape needs {expected}", at(layer))
+            }
+            Self::NonFinite { layer, field, index } => write!(f, "{}{field:?}[{index}] is not a finite number", at(layer)),
+            Self::BadQuantisation { layer, field, index } => write!(f, "{}{field:?}[{index}] is out of range", at(layer)),
+        }
+    }
+}
+
+struct LayerName(Option<usize>);
+
+impl fmt::Display for LayerName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0 {
+            Some(l) => write!(f, "layer {l} "),
+            None => Ok(()),
+        }
+    }
+}
+
+impl core::error::Error for WeightsError {}
+
+/// Checks magic and CRC, then decodes the body. Shape and value checks follow in `network`.
+pub(crate) fn decode_body(bytes: &[u8]) -> Result<Body<'_>, WeightsError> {
+    let min = MAGIC.len() + CRC_LEN;
+    if bytes.len() < min {
+        return Err(WeightsError::Truncated { len: bytes.len(), min });
+    }
+    let found: [u8; 4] = [bytes[0], bytes[1], bytes[2], bytes[3]];
+    if found != MAGIC {
+        return Err(WeightsError::BadMagic { found });
+    }
+    let (body, crc_bytes) = bytes.split_at(bytes.len() - CRC_LEN);
+    let stored = u32::from_le_bytes([crc_bytes[0], crc_bytes[1], crc_bytes[2], crc_bytes[3]]);
+    let computed = CRC.checksum(body);
+    if stored != computed {
+        return Err(WeightsError::CrcMismatch { stored, computed });
+    }
+    let (decoded, rest): (Body<'_>, _) = postcard::take_from_bytes(body).map_err(|_| WeightsError::Malformed)?;
+    if !rest.is_empty() {
+        return Err(WeightsError::TrailingBytes { count: rest.len() });
+    }
+    if decoded.version != FORMAT_VERSION {
+        return Err(WeightsError::UnsupportedVersion { found: decoded.version, supported: FORMAT_VERSION });
+    }
+    Ok(decoded)
+}
+
+/// Appends the CRC that `decode_body` checks.
+#[cfg(feature = "alloc")]
+pub(crate) fn encode_body(body: &Body<'_>) -> alloc::vec::Vec<u8> {
+    // Serialising plain slices and numbers into a Vec cannot fail.
+    let mut bytes = postcard::to_allocvec(body).unwrap_or_default();
+    let crc = CRC.checksum(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    bytes
+}
+
+pub(crate) fn f32_at(blob: &[u8], index: usize) -> f32 {
+    let b = &blob[index * 4..index * 4 + 4];
+    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+
+pub(crate) fn i32_at(blob: &[u8], index: usize) -> i32 {
+    let b = &blob[index * 4..index * 4 + 4];
+    i32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
