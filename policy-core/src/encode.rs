@@ -114,7 +114,7 @@ impl FileParts<'_> {
     }
 }
 
-/// Largest |value| mapped to the int8 code 127.
+/// Largest |value| mapped to the int8 code 127 (weights and inputs).
 const INT8_MAX: f32 = 127.0;
 /// Integer units per Q-value range at the output: plenty of resolution for the argmax.
 const OUTPUT_CODES: f64 = (1u32 << 20) as f64;
@@ -197,7 +197,11 @@ impl FloatNetwork {
             .iter()
             .enumerate()
             .map(|(k, &m)| {
-                let codes = if k == last { OUTPUT_CODES } else { INT8_MAX as f64 };
+                let codes = match k {
+                    0 => INT8_MAX as f64,
+                    k if k == last => OUTPUT_CODES,
+                    _ => crate::network::HIDDEN_MAX as f64,
+                };
                 if m > 0.0 { m / codes } else { 1.0 }
             })
             .collect();

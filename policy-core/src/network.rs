@@ -210,10 +210,12 @@ impl<'a> Network<'a> {
     }
 
     fn forward_int8(&self, input: &[f32]) -> [i32; N_ACTIONS] {
-        let mut a = [0i8; MAX_WIDTH];
-        let mut b = [0i8; MAX_WIDTH];
+        // Activations are 8-bit (inputs -127..=127, ReLU outputs 0..=255), held as i16 so one
+        // kernel serves both and DSP cores can multiply them in pairs.
+        let mut a = [0i16; MAX_WIDTH];
+        let mut b = [0i16; MAX_WIDTH];
         for (i, x) in a[..input.len()].iter_mut().enumerate() {
-            *x = quantise_input(self.normalised(input, i) * self.input_quant_scale);
+            *x = quantise_input(self.normalised(input, i) * self.input_quant_scale) as i16;
         }
         let mut q = [0i32; N_ACTIONS];
         let last = self.layers.len() - 1;
@@ -226,8 +228,8 @@ impl<'a> Network<'a> {
                 if l == last {
                     q[j] = scaled;
                 } else {
-                    // ReLU and saturation in one clamp: activations are 0..=127.
-                    b[j] = scaled.clamp(0, i8::MAX as i32) as i8;
+                    // ReLU and saturation in one clamp.
+                    b[j] = scaled.clamp(0, HIDDEN_MAX as i32) as i16;
                 }
             }
             core::mem::swap(&mut a, &mut b);
@@ -268,7 +270,10 @@ fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
     (pairs[0] + pairs[2]) + (pairs[1] + pairs[3]) + tail
 }
 
-fn dot_i8(row: &[u8], x: &[i8]) -> i32 {
+/// Largest hidden activation code: ReLU outputs use the full unsigned 8-bit range.
+pub const HIDDEN_MAX: u8 = u8::MAX;
+
+fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
     row.iter().zip(x).map(|(&w, &x)| (w as i8 as i32) * (x as i32)).fold(0i32, i32::wrapping_add)
 }
 

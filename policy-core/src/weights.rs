@@ -27,8 +27,9 @@ const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 pub enum Precision {
     /// f32 weights and biases, f32 arithmetic.
     F32,
-    /// int8 weights, int32 biases and accumulators, per-output-channel requantisation
-    /// (multiplier + shift), no floating point between input and output.
+    /// int8 weights, 8-bit activations (inputs -127..=127, ReLU outputs 0..=255), int32 biases
+    /// and accumulators, per-output-channel requantisation (multiplier + shift): no floating
+    /// point between the quantised input and the integer Q-values.
     Int8,
 }
 
