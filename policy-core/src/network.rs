@@ -1,11 +1,13 @@
 //! The validated network and its two forward passes (f32 and int8).
 
+use core::fmt;
+
 use crate::action::{Action, N_ACTIONS};
 use crate::observation::OBS_LEN;
 use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at};
 
 /// One dense layer, borrowed from the weights file.
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone, Copy)]
 pub struct Layer<'a> {
     pub d_in: usize,
     pub d_out: usize,
@@ -13,6 +15,19 @@ pub struct Layer<'a> {
     bias: &'a [u8],
     multiplier: &'a [u8],
     shift: &'a [u8],
+}
+
+/// Shapes only: the arrays are tens of kilobytes.
+impl fmt::Debug for Layer<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Layer({} -> {})", self.d_in, self.d_out)
+    }
+}
+
+impl fmt::Debug for Network<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Network").field("precision", &self.precision).field("stack_len", &self.stack_len).field("layers", &self.layers).finish()
+    }
 }
 
 impl Layer<'_> {
@@ -29,7 +44,7 @@ impl Layer<'_> {
 
 /// A multi-layer perceptron with ReLU between layers, decoded and validated from a weights file.
 /// It borrows every array from the file: nothing is copied, nothing allocated.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Network<'a> {
     precision: Precision,
     stack_len: usize,
