@@ -11,6 +11,8 @@ extern crate alloc;
 pub mod action;
 #[cfg(feature = "alloc")]
 pub mod encode;
+pub mod golden;
+pub mod link;
 pub mod network;
 pub mod observation;
 pub mod policy;
