@@ -265,31 +265,58 @@ fn check_f32_blob(blob: &[u8], count: usize, layer: Option<usize>, field: Field)
     }
 }
 
-/// Eight independent partial sums: the compiler vectorises them, and the summation order (hence
+/// Sixteen independent partial sums: the compiler vectorises them, and the summation order (hence
 /// the result, bit for bit) is the same on every target.
 fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
-    const LANES: usize = 8;
+    const LANES: usize = 16;
     let mut acc = [0.0f32; LANES];
-    let mut w_chunks = row.chunks_exact(4 * LANES);
-    let mut x_chunks = x.chunks_exact(LANES);
-    for (w, x) in (&mut w_chunks).zip(&mut x_chunks) {
+    let chunks = x.len() / LANES;
+    for c in 0..chunks {
+        // Fixed-size arrays: the loop body has no bounds checks and becomes vector loads.
+        let (Ok(w), Ok(x)) =
+            (<&[u8; 4 * LANES]>::try_from(&row[c * 4 * LANES..(c + 1) * 4 * LANES]), <&[f32; LANES]>::try_from(&x[c * LANES..(c + 1) * LANES]))
+        else {
+            continue;
+        };
+        let w: [f32; LANES] = core::array::from_fn(|k| f32::from_le_bytes([w[4 * k], w[4 * k + 1], w[4 * k + 2], w[4 * k + 3]]));
         for k in 0..LANES {
-            acc[k] += f32_at(w, k) * x[k];
+            acc[k] += w[k] * x[k];
         }
     }
     let mut tail = 0.0;
-    for (k, x) in x_chunks.remainder().iter().enumerate() {
-        tail += f32_at(w_chunks.remainder(), k) * x;
+    for i in chunks * LANES..x.len() {
+        tail += f32_at(row, i) * x[i];
     }
-    let pairs = [acc[0] + acc[4], acc[1] + acc[5], acc[2] + acc[6], acc[3] + acc[7]];
-    (pairs[0] + pairs[2]) + (pairs[1] + pairs[3]) + tail
+    // A fixed pairwise tree, the same on every target.
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for k in 0..width {
+            acc[k] += acc[k + width];
+        }
+    }
+    acc[0] + tail
 }
 
 /// Largest hidden activation code: ReLU outputs use the full unsigned 8-bit range.
 pub const HIDDEN_MAX: u8 = u8::MAX;
 
+/// Sixteen lanes of partial sums, like `dot_f32`; i16 x i16 products are what SIMD units (and
+/// the Cortex-M4's SMLAD) multiply in pairs. No lane can overflow: |w| <= 127, |x| <= 255 and at
+/// most MAX_WIDTH / 16 terms per lane.
 fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
-    row.iter().zip(x).map(|(&w, &x)| (w as i8 as i32) * (x as i32)).fold(0i32, i32::wrapping_add)
+    const LANES: usize = 16;
+    let mut acc = [0i32; LANES];
+    let chunks = x.len() / LANES;
+    for (w, x) in row.chunks_exact(LANES).zip(x.chunks_exact(LANES)) {
+        let (Ok(w), Ok(x)) = (<&[u8; LANES]>::try_from(w), <&[i16; LANES]>::try_from(x)) else { continue };
+        let w: [i16; LANES] = core::array::from_fn(|k| w[k] as i8 as i16);
+        for k in 0..LANES {
+            acc[k] += w[k] as i32 * x[k] as i32;
+        }
+    }
+    let tail: i32 = (chunks * LANES..x.len()).map(|i| row[i] as i8 as i32 * x[i] as i32).sum();
+    acc.iter().sum::<i32>() + tail
 }
 
 /// Round to nearest and saturate to the symmetric int8 range (-127..=127).
