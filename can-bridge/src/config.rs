@@ -1,0 +1,292 @@
+//! What a bus looks like: protocol, the two drives (node id, gear ratio, sign) and the speed limit.
+//! The std-only [`Config`] adds the interface name and timing, read from a TOML file.
+
+use core::f32::consts::TAU;
+use core::fmt;
+use serde::{Deserialize, Serialize};
+
+/// Which track a drive moves. Numbered so arrays `[_; 2]` index by side.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    Right = 0,
+    Left = 1,
+}
+
+impl Side {
+    pub const BOTH: [Side; 2] = [Side::Right, Side::Left];
+
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Side::Right => "right",
+            Side::Left => "left",
+        }
+    }
+}
+
+/// The wire protocol of the drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProtocolKind {
+    /// The project's own frames, described in `dbc/crawler.dbc`.
+    Native,
+    /// ODrive CANSimple, one axis per node.
+    Odrive,
+    /// CANopen CiA 402 velocity drives.
+    Cia402,
+}
+
+impl ProtocolKind {
+    pub const fn name(self) -> &'static str {
+        match self {
+            ProtocolKind::Native => "native",
+            ProtocolKind::Odrive => "odrive",
+            ProtocolKind::Cia402 => "cia402",
+        }
+    }
+
+    /// Valid node ids: ODrive's 6-bit node field, CANopen's 1-127. Native has fixed ids.
+    pub const fn node_id_range(self) -> (u8, u8) {
+        match self {
+            ProtocolKind::Native => (0, 255),
+            ProtocolKind::Odrive => (0, 63),
+            ProtocolKind::Cia402 => (1, 127),
+        }
+    }
+}
+
+/// One drive: its node id and how its motor turns relative to the sprocket.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SideConfig {
+    /// CAN node id of this side's drive (unused by the native protocol).
+    #[serde(default)]
+    pub node_id: u8,
+    /// Motor revolutions per sprocket revolution.
+    pub gear_ratio: f32,
+    /// +1 if positive motor velocity drives this track forward, -1 if the motor is mirrored.
+    pub sign: i8,
+}
+
+impl SideConfig {
+    /// Motor shaft speed [rev/s] for a sprocket angular velocity [rad/s].
+    pub fn motor_rev_s(&self, sprocket_rad_s: f32) -> f32 {
+        sprocket_rad_s * self.gear_ratio * f32::from(self.sign) / TAU
+    }
+
+    /// Sprocket angular velocity [rad/s] for a motor shaft speed [rev/s].
+    pub fn sprocket_rad_s(&self, motor_rev_s: f32) -> f32 {
+        motor_rev_s * TAU / (self.gear_ratio * f32::from(self.sign))
+    }
+
+    /// The drive's own sense of a sprocket velocity (sign applied, no gear): what native frames carry.
+    pub fn signed(&self, sprocket_rad_s: f32) -> f32 {
+        sprocket_rad_s * f32::from(self.sign)
+    }
+}
+
+/// Everything the frame-level code needs to know about the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BusConfig {
+    pub protocol: ProtocolKind,
+    pub right: SideConfig,
+    pub left: SideConfig,
+    /// Commands are clamped to +-this sprocket angular velocity [rad/s].
+    pub max_abs_rad_s: f32,
+    /// CiA 402 only: target velocity (0x60FF) units per motor rev/s (60 = rpm).
+    pub cia402_velocity_units_per_rev_s: f32,
+}
+
+/// Default CiA 402 velocity unit: rpm at the motor shaft, the usual profile-velocity unit.
+pub const CIA402_RPM_UNITS_PER_REV_S: f32 = 60.0;
+
+impl BusConfig {
+    pub fn side(&self, side: Side) -> &SideConfig {
+        match side {
+            Side::Right => &self.right,
+            Side::Left => &self.left,
+        }
+    }
+
+    /// The side whose drive has `node_id`, if any.
+    pub fn side_of_node(&self, node_id: u8) -> Option<Side> {
+        Side::BOTH.into_iter().find(|&side| self.side(side).node_id == node_id)
+    }
+
+    /// Checks every field; the first problem found is returned, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let (min_node, max_node) = self.protocol.node_id_range();
+        for side in Side::BOTH {
+            let drive = self.side(side);
+            if !(drive.gear_ratio.is_finite() && drive.gear_ratio > 0.0) {
+                return Err(ConfigError::GearRatio { side, value: drive.gear_ratio });
+            }
+            if drive.sign != 1 && drive.sign != -1 {
+                return Err(ConfigError::Sign { side, value: drive.sign });
+            }
+            if self.protocol != ProtocolKind::Native && !(min_node..=max_node).contains(&drive.node_id) {
+                return Err(ConfigError::NodeId { side, value: drive.node_id, min: min_node, max: max_node });
+            }
+        }
+        if self.protocol != ProtocolKind::Native && self.right.node_id == self.left.node_id {
+            return Err(ConfigError::SameNodeId { value: self.right.node_id });
+        }
+        let max_native = crate::native::MAX_ABS_RAD_S;
+        if !(self.max_abs_rad_s.is_finite() && self.max_abs_rad_s > 0.0 && self.max_abs_rad_s <= max_native) {
+            return Err(ConfigError::MaxSpeed { value: self.max_abs_rad_s, max: max_native });
+        }
+        let units = self.cia402_velocity_units_per_rev_s;
+        if !(units.is_finite() && units > 0.0) {
+            return Err(ConfigError::VelocityUnits { value: units });
+        }
+        Ok(())
+    }
+}
+
+/// A configuration value that cannot work, naming the field.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ConfigError {
+    GearRatio { side: Side, value: f32 },
+    Sign { side: Side, value: i8 },
+    NodeId { side: Side, value: u8, min: u8, max: u8 },
+    SameNodeId { value: u8 },
+    MaxSpeed { value: f32, max: f32 },
+    VelocityUnits { value: f32 },
+    Timing { field: &'static str, value_ms: u64, reason: &'static str },
+    /// The TOML could not be read or parsed (std only).
+    #[cfg(feature = "std")]
+    File { path: std::string::String, reason: std::string::String },
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ConfigError::GearRatio { side, value } => {
+                write!(f, "{}.gear_ratio = {value}: must be a positive finite number", side.name())
+            }
+            ConfigError::Sign { side, value } => write!(f, "{}.sign = {value}: must be 1 or -1", side.name()),
+            ConfigError::NodeId { side, value, min, max } => {
+                write!(f, "{}.node_id = {value}: this protocol allows {min}..={max}", side.name())
+            }
+            ConfigError::SameNodeId { value } => write!(f, "right and left drives share node_id {value}"),
+            ConfigError::MaxSpeed { value, max } => {
+                write!(f, "max_abs_rad_s = {value}: must be > 0 and <= {max} (native frame range)")
+            }
+            ConfigError::VelocityUnits { value } => {
+                write!(f, "cia402_velocity_units_per_rev_s = {value}: must be a positive finite number")
+            }
+            ConfigError::Timing { field, value_ms, reason } => write!(f, "{field} = {value_ms}: {reason}"),
+            #[cfg(feature = "std")]
+            ConfigError::File { path, reason } => write!(f, "config {path}: {reason}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ConfigError {}
+
+#[cfg(feature = "std")]
+pub use file::Config;
+
+#[cfg(feature = "std")]
+mod file {
+    use super::*;
+    use std::string::{String, ToString};
+    use std::time::Duration;
+
+    /// A bridge configuration file, e.g. `config/native.toml`.
+    #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+    #[serde(deny_unknown_fields)]
+    pub struct Config {
+        /// SocketCAN interface, e.g. "vcan0" or "can0".
+        pub interface: String,
+        pub protocol: ProtocolKind,
+        /// Sprocket angular velocity limit [rad/s].
+        pub max_abs_rad_s: f32,
+        /// The last command is re-sent this often; drives time out without it [ms].
+        pub command_period_ms: u64,
+        /// No fresh command for this long: the bridge commands zero (CiA 402: quick stop) [ms].
+        pub watchdog_timeout_ms: u64,
+        /// A drive silent for this long is reported as lost [ms].
+        #[serde(default = "default_heartbeat_timeout_ms")]
+        pub heartbeat_timeout_ms: u64,
+        /// Loopback address for postcard-encoded TrackCommand datagrams, e.g. "127.0.0.1:47100".
+        #[serde(default)]
+        pub udp_listen: Option<String>,
+        #[serde(default = "default_cia402_units")]
+        pub cia402_velocity_units_per_rev_s: f32,
+        pub right: SideConfig,
+        pub left: SideConfig,
+    }
+
+    fn default_heartbeat_timeout_ms() -> u64 {
+        500
+    }
+
+    fn default_cia402_units() -> f32 {
+        CIA402_RPM_UNITS_PER_REV_S
+    }
+
+    impl Config {
+        /// Reads and validates a TOML file.
+        pub fn load(path: &std::path::Path) -> Result<Config, ConfigError> {
+            let file_error = |reason: String| ConfigError::File { path: path.display().to_string(), reason };
+            let text = std::fs::read_to_string(path).map_err(|e| file_error(e.to_string()))?;
+            let config: Config = toml::from_str(&text).map_err(|e| file_error(e.to_string()))?;
+            config.validate()?;
+            Ok(config)
+        }
+
+        pub fn bus(&self) -> BusConfig {
+            BusConfig {
+                protocol: self.protocol,
+                right: self.right,
+                left: self.left,
+                max_abs_rad_s: self.max_abs_rad_s,
+                cia402_velocity_units_per_rev_s: self.cia402_velocity_units_per_rev_s,
+            }
+        }
+
+        pub fn command_period(&self) -> Duration {
+            Duration::from_millis(self.command_period_ms)
+        }
+
+        pub fn watchdog_timeout(&self) -> Duration {
+            Duration::from_millis(self.watchdog_timeout_ms)
+        }
+
+        pub fn heartbeat_timeout(&self) -> Duration {
+            Duration::from_millis(self.heartbeat_timeout_ms)
+        }
+
+        pub fn validate(&self) -> Result<(), ConfigError> {
+            self.bus().validate()?;
+            if self.command_period_ms == 0 {
+                return Err(ConfigError::Timing {
+                    field: "command_period_ms",
+                    value_ms: 0,
+                    reason: "must be at least 1",
+                });
+            }
+            if self.watchdog_timeout_ms < self.command_period_ms {
+                return Err(ConfigError::Timing {
+                    field: "watchdog_timeout_ms",
+                    value_ms: self.watchdog_timeout_ms,
+                    reason: "must be at least command_period_ms",
+                });
+            }
+            if self.heartbeat_timeout_ms == 0 {
+                return Err(ConfigError::Timing {
+                    field: "heartbeat_timeout_ms",
+                    value_ms: 0,
+                    reason: "must be at least 1",
+                });
+            }
+            Ok(())
+        }
+    }
+}

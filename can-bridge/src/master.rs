@@ -1,0 +1,108 @@
+//! The bridge side of every protocol behind one type: setpoints in, frames out, feedback decoded.
+
+use crate::cia402::Cia402Master;
+use crate::config::{BusConfig, ProtocolKind, Side};
+use crate::frame::{DecodeError, Frames, RawFrame};
+use crate::native::NativeMaster;
+use crate::odrive::OdriveMaster;
+use policy_core::TrackCommand;
+
+/// Why the tracks are commanded to stand still.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopReason {
+    /// No command has arrived yet: drives are readied and held at zero.
+    Idle,
+    /// Commands went stale: zero velocity, CiA 402 drives also quick-stop.
+    Watchdog,
+    /// The bridge is exiting: zero velocity, CiA 402 drives also quick-stop.
+    Shutdown,
+}
+
+/// What the bridge wants from the drives this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Setpoint {
+    /// Sprocket angular velocities, already clamped.
+    Run(TrackCommand),
+    Stop(StopReason),
+}
+
+/// A drive's condition in protocol-neutral terms.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DriveState {
+    /// Powered but not following velocity commands (idle axis, CiA 402 not enabled).
+    Disabled,
+    /// Following velocity commands.
+    Enabled,
+    /// Halted on request (quick stop, native stop mode).
+    Stopped,
+    /// The drive reports a fault with this protocol-specific code.
+    Fault(u32),
+}
+
+/// What one feedback frame from a drive said. Any feedback also proves the drive is alive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Feedback {
+    pub side: Side,
+    pub state: Option<DriveState>,
+    /// Measured sprocket angular velocity [rad/s], robot-forward positive.
+    pub sprocket_rad_s: Option<f32>,
+}
+
+/// The bridge side of the configured protocol.
+#[derive(Debug, Clone)]
+pub enum Master {
+    Native(NativeMaster),
+    Odrive(OdriveMaster),
+    Cia402(Cia402Master),
+}
+
+impl Master {
+    pub fn new(bus: &BusConfig) -> Master {
+        match bus.protocol {
+            ProtocolKind::Native => Master::Native(NativeMaster::new(bus)),
+            ProtocolKind::Odrive => Master::Odrive(OdriveMaster::new(bus)),
+            ProtocolKind::Cia402 => Master::Cia402(Cia402Master::new(bus)),
+        }
+    }
+
+    /// The frames to send now for `setpoint` (start-up and enable frames included as needed).
+    /// `now_ms` is any monotonic clock; it paces retries of start-up requests.
+    pub fn step(&mut self, setpoint: Setpoint, now_ms: u64) -> Frames {
+        let mut frames = Frames::new();
+        match self {
+            Master::Native(master) => {
+                // Capacity is MAX_FRAMES_PER_STEP > 1: cannot fail.
+                let _ = frames.push(master.step(setpoint));
+            }
+            Master::Odrive(master) => master.step(setpoint, now_ms, &mut frames),
+            Master::Cia402(master) => master.step(setpoint, now_ms, &mut frames),
+        }
+        frames
+    }
+
+    /// Decodes a frame from the bus. `Ok(None)`: a frame of this protocol that is not feedback.
+    pub fn receive(&mut self, frame: &RawFrame) -> Result<Option<Feedback>, DecodeError> {
+        match self {
+            Master::Native(master) => master.receive(frame),
+            Master::Odrive(master) => master.receive(frame),
+            Master::Cia402(master) => master.receive(frame),
+        }
+    }
+
+    /// Whether both drives would follow a velocity command now (CiA 402: operation enabled).
+    pub fn drives_ready(&self) -> bool {
+        match self {
+            Master::Native(_) => true,
+            Master::Odrive(master) => master.drives_ready(),
+            Master::Cia402(master) => master.drives_ready(),
+        }
+    }
+}
+
+/// The clamped command's velocity for one side.
+pub(crate) fn side_velocity(command: TrackCommand, side: Side) -> f32 {
+    match side {
+        Side::Right => command.right_rad_s,
+        Side::Left => command.left_rad_s,
+    }
+}
