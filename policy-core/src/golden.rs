@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::action::Action;
+use crate::action::{Action, N_ACTIONS};
 use crate::observation::Observation;
 use crate::weights::Precision;
 
@@ -36,13 +36,17 @@ pub struct GoldenHeader {
     pub source: GoldenSource,
 }
 
-/// One control step: the observation the policy saw and the action the host's policy chose.
+/// One control step: the observation the policy saw and what the host's policy made of it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GoldenStep {
     /// The policy was reset (new episode) before this observation.
     pub episode_start: bool,
     pub observation: Observation,
+    /// `Policy::act`'s answer.
     pub action: Action,
+    /// `Network::q_values` of the state stack after the step, to compare bit for bit (for int8
+    /// networks: the exact integer outputs times the output scale).
+    pub q_values: [f32; N_ACTIONS],
 }
 
 /// Why a golden file was refused.
@@ -172,6 +176,7 @@ mod tests {
             episode_start: k == 0,
             observation: Observation::from_array(core::array::from_fn(|i| (k * 13 + i) as f32 * 0.1)),
             action: Action::ALL[k * 3],
+            q_values: core::array::from_fn(|i| i as f32 - k as f32),
         })
     }
 

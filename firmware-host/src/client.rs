@@ -1,0 +1,127 @@
+//! The host end of the serial link: frames requests, reads replies, checks sequence numbers.
+
+use std::io::{self, Read, Write};
+
+use policy_core::link::{self, FrameError, FrameReader, LinkStatus, Reply, Request};
+use policy_core::{Action, Observation};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error("serial link I/O: {0}")]
+    Io(#[from] io::Error),
+    #[error("no reply within the read timeout")]
+    Timeout,
+    #[error("the link closed")]
+    Closed,
+    #[error("reply frame refused: {0}")]
+    BadReply(FrameError),
+    #[error("the board refused our frame: {error} ({bad_frames} bad frames so far)")]
+    Refused { error: FrameError, bad_frames: u32 },
+    #[error("unexpected reply {got:?} to request {seq}")]
+    Unexpected { seq: u16, got: Reply },
+}
+
+/// One board on one byte stream. Set a read timeout on the stream (`UnixStream::set_read_timeout`,
+/// a serial port's timeout) so a silent board gives [`ClientError::Timeout`] instead of hanging.
+pub struct LinkClient<S> {
+    stream: S,
+    reader: FrameReader,
+    next_seq: u16,
+}
+
+impl<S: Read + Write> LinkClient<S> {
+    pub fn new(stream: S) -> Self {
+        Self { stream, reader: FrameReader::new(), next_seq: 0 }
+    }
+
+    /// Writes raw bytes: for tests that send broken frames.
+    pub fn send_raw(&mut self, bytes: &[u8]) -> Result<(), ClientError> {
+        self.stream.write_all(bytes)?;
+        self.stream.flush()?;
+        Ok(())
+    }
+
+    pub fn send(&mut self, request: &Request) -> Result<(), ClientError> {
+        let mut frame = [0u8; link::MAX_FRAME_LEN];
+        // Every request fits a frame (policy-core tests the worst case).
+        let len = link::encode(request, &mut frame).map_err(|_| ClientError::BadReply(FrameError::Oversized))?;
+        self.send_raw(&frame[..len])
+    }
+
+    /// The next complete reply frame.
+    pub fn read_reply(&mut self) -> Result<Reply, ClientError> {
+        let mut byte = [0u8; 1];
+        loop {
+            match self.stream.read(&mut byte) {
+                Ok(0) => return Err(ClientError::Closed),
+                Ok(_) => {}
+                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => return Err(ClientError::Timeout),
+                Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e.into()),
+            }
+            if let Some(frame) = self.reader.push(byte[0]) {
+                return frame.and_then(|f| link::decode::<Reply>(f)).map_err(ClientError::BadReply);
+            }
+        }
+    }
+
+    fn seq(&mut self) -> u16 {
+        self.next_seq = self.next_seq.wrapping_add(1);
+        self.next_seq
+    }
+
+    /// Sends a request and waits for its reply; an error reply becomes [`ClientError::Refused`].
+    pub fn call(&mut self, request: Request) -> Result<Reply, ClientError> {
+        self.send(&request)?;
+        match self.read_reply()? {
+            Reply::Error { error, bad_frames } => Err(ClientError::Refused { error, bad_frames }),
+            reply => Ok(reply),
+        }
+    }
+
+    pub fn act(&mut self, observation: Observation) -> Result<Action, ClientError> {
+        let seq = self.seq();
+        match self.call(Request::Act { seq, observation })? {
+            Reply::Action { seq: s, action } if s == seq => Ok(action),
+            got => Err(ClientError::Unexpected { seq, got }),
+        }
+    }
+
+    pub fn reset(&mut self) -> Result<(), ClientError> {
+        let seq = self.seq();
+        match self.call(Request::Reset { seq })? {
+            Reply::ResetDone { seq: s } if s == seq => Ok(()),
+            got => Err(ClientError::Unexpected { seq, got }),
+        }
+    }
+
+    pub fn status(&mut self) -> Result<LinkStatus, ClientError> {
+        let seq = self.seq();
+        match self.call(Request::Status { seq })? {
+            Reply::Status { seq: s, status } if s == seq => Ok(status),
+            got => Err(ClientError::Unexpected { seq, got }),
+        }
+    }
+
+    /// Waits until the board answers: bytes sent before its UART was enabled are lost, so the
+    /// first frames may time out or be refused. Flushes with a delimiter, then asks for the
+    /// status up to `attempts` times.
+    pub fn handshake(&mut self, attempts: usize) -> Result<LinkStatus, ClientError> {
+        let mut last = ClientError::Timeout;
+        for _ in 0..attempts {
+            self.send_raw(&[link::DELIMITER])?;
+            match self.status() {
+                Ok(status) => return Ok(status),
+                Err(e @ (ClientError::Timeout | ClientError::Refused { .. } | ClientError::Unexpected { .. } | ClientError::BadReply(_))) => {
+                    last = e
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Err(last)
+    }
+
+    pub fn into_inner(self) -> S {
+        self.stream
+    }
+}

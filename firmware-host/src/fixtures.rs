@@ -1,0 +1,260 @@
+//! The weights and golden files a firmware image embeds, chosen the same way by the firmware's
+//! build script and by the host tests, so both sides always agree on which network runs.
+//!
+//! Weights: `$CRAWLER_WEIGHTS` if set, else the shipped trained policy, else a deterministic
+//! random network of the paper's shape. Golden: `$CRAWLER_GOLDEN` if set (e.g. written by
+//! `host-trainer golden` from a simulated episode), else steps recorded from deterministic
+//! synthetic observations with the host's policy-core.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use policy_core::golden::{self, GoldenSource, GoldenStep};
+use policy_core::{DenseLayer, FloatNetwork, INPUT_LEN, N_ACTIONS, Network, OBS_LEN, Observation, Policy, Precision, STACK_LEN};
+
+/// The paper's Q-network shape: 130-128-128-128-128-9.
+pub const PAPER_SIZES: [usize; 6] = [INPUT_LEN, 128, 128, 128, 128, N_ACTIONS];
+/// Seed of the stand-in network used until a trained policy ships.
+pub const TEST_NETWORK_SEED: u64 = 0x5EED_F1A7;
+/// Seed of the synthetic golden observations.
+pub const SYNTHETIC_GOLDEN_SEED: u64 = 0x0B5E_12FA;
+/// Synthetic golden size: 4 episodes of 60 control steps (6 s each at 10 Hz).
+pub const SYNTHETIC_EPISODES: usize = 4;
+pub const SYNTHETIC_STEPS_PER_EPISODE: usize = 60;
+/// Calibration stacks for quantising the stand-in network.
+const CALIBRATION_INPUTS: usize = 512;
+
+pub const WEIGHTS_ENV: &str = "CRAWLER_WEIGHTS";
+pub const GOLDEN_ENV: &str = "CRAWLER_GOLDEN";
+
+/// The trained policy's file for `precision`, relative to the repository root.
+pub fn shipped_weights_path(precision: Precision) -> &'static str {
+    match precision {
+        Precision::F32 => "host-trainer/policies/default.postcard",
+        Precision::Int8 => "host-trainer/policies/default-int8.postcard",
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum FixtureError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{path} is not a valid weights file: {error}")]
+    InvalidWeights { path: PathBuf, error: policy_core::WeightsError },
+    #[error("{path} holds {found:?} weights but a {wanted:?} image was asked for")]
+    WrongPrecision { path: PathBuf, found: Precision, wanted: Precision },
+    #[error("{path} holds weights for a stack of {found} observations, the firmware runs {STACK_LEN}")]
+    WrongStack { path: PathBuf, found: usize },
+    #[error("{path} is not a valid golden file: {error}")]
+    InvalidGolden { path: PathBuf, error: golden::GoldenError },
+    #[error("quantising the stand-in network failed: {0:?}")]
+    Quantise(policy_core::QuantiseError),
+}
+
+/// Where the embedded weights came from (printed by the build and by the firmware).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum WeightsOrigin {
+    Env(PathBuf),
+    Shipped(PathBuf),
+    Generated { seed: u64 },
+}
+
+impl fmt::Display for WeightsOrigin {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Env(p) => write!(f, "{} (from ${WEIGHTS_ENV})", p.display()),
+            Self::Shipped(p) => write!(f, "{} (the shipped policy)", p.display()),
+            Self::Generated { seed } => write!(f, "generated random test network, seed {seed:#x} (no trained policy shipped yet)"),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct Weights {
+    pub bytes: Vec<u8>,
+    pub precision: Precision,
+    pub origin: WeightsOrigin,
+}
+
+/// Picks the weights file for a `precision` image (see the module docs for the order).
+pub fn select_weights(repo_root: &Path, precision: Precision) -> Result<Weights, FixtureError> {
+    let from_file = |path: PathBuf, origin: WeightsOrigin| -> Result<Weights, FixtureError> {
+        let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read { path: path.clone(), source })?;
+        let (found, stack_len) = Network::from_bytes(&bytes)
+            .map(|n| (n.precision(), n.stack_len()))
+            .map_err(|error| FixtureError::InvalidWeights { path: path.clone(), error })?;
+        if found != precision {
+            return Err(FixtureError::WrongPrecision { path, found, wanted: precision });
+        }
+        if stack_len != STACK_LEN {
+            return Err(FixtureError::WrongStack { path, found: stack_len });
+        }
+        Ok(Weights { bytes, precision, origin })
+    };
+    if let Some(path) = std::env::var_os(WEIGHTS_ENV).filter(|p| !p.is_empty()) {
+        let path = PathBuf::from(path);
+        return from_file(path.clone(), WeightsOrigin::Env(path));
+    }
+    let shipped = repo_root.join(shipped_weights_path(precision));
+    if shipped.exists() {
+        return from_file(shipped.clone(), WeightsOrigin::Shipped(shipped));
+    }
+    Ok(Weights { bytes: test_network_file(precision, TEST_NETWORK_SEED)?, precision, origin: WeightsOrigin::Generated { seed: TEST_NETWORK_SEED } })
+}
+
+/// xorshift64*: enough randomness for test data, no dependency, the same on every machine.
+pub struct Rng(u64);
+
+impl Rng {
+    pub fn new(seed: u64) -> Self {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    /// Uniform in [-1, 1).
+    pub fn uniform(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0
+    }
+
+    /// Approximately standard normal (sum of uniforms).
+    pub fn normal(&mut self) -> f32 {
+        (0..4).map(|_| self.uniform()).sum::<f32>() * 0.866
+    }
+}
+
+/// He-uniform layers of the paper's shape with small biases and a non-trivial input
+/// normalisation: a stand-in with the trained network's size and value ranges.
+pub fn test_network(seed: u64) -> FloatNetwork {
+    let mut rng = Rng::new(seed);
+    let layers = PAPER_SIZES
+        .windows(2)
+        .map(|w| {
+            let (d_in, d_out) = (w[0], w[1]);
+            let bound = (6.0 / d_in as f32).sqrt();
+            DenseLayer {
+                d_in,
+                d_out,
+                weights: (0..d_in * d_out).map(|_| rng.uniform() * bound).collect(),
+                bias: (0..d_out).map(|_| rng.uniform() * 0.1).collect(),
+            }
+        })
+        .collect();
+    FloatNetwork {
+        stack_len: STACK_LEN,
+        input_offset: (0..INPUT_LEN).map(|_| rng.uniform() * 0.2).collect(),
+        input_scale: (0..INPUT_LEN).map(|_| 1.0 + rng.uniform() * 0.5).collect(),
+        layers,
+    }
+}
+
+/// The stand-in network's weights file in `precision`; int8 is calibrated on stacks of the same
+/// synthetic observations the golden file uses.
+pub fn test_network_file(precision: Precision, seed: u64) -> Result<Vec<u8>, FixtureError> {
+    let net = test_network(seed);
+    let f32_file = net.encode().map_err(|error| FixtureError::InvalidWeights { path: "<generated>".into(), error })?;
+    match precision {
+        Precision::F32 => Ok(f32_file),
+        Precision::Int8 => {
+            let network = Network::from_bytes(&f32_file).map_err(|error| FixtureError::InvalidWeights { path: "<generated>".into(), error })?;
+            let observations = synthetic_observations(&network, seed ^ 0xCA11, CALIBRATION_INPUTS / 16, 16);
+            let mut stack = policy_core::StateStack::<STACK_LEN>::new();
+            let calibration: Vec<Vec<f32>> = observations
+                .iter()
+                .filter(|(_, o)| o.is_finite())
+                .map(|(start, o)| {
+                    if *start {
+                        stack.reset();
+                    }
+                    stack.push(o);
+                    stack.input().to_vec()
+                })
+                .collect();
+            net.quantise(&calibration).map_err(FixtureError::Quantise)
+        }
+    }
+}
+
+/// Deterministic observations shaped like episodes: each value follows a slow random walk
+/// around the network's input normalisation (so stacked values are correlated as in a real
+/// episode), with an occasional spike beyond the calibrated range (int8 input saturation) and,
+/// once per episode, a NaN reading (the policy must answer Stop and not push it).
+pub fn synthetic_observations(network: &Network<'_>, seed: u64, episodes: usize, steps_per_episode: usize) -> Vec<(bool, Observation)> {
+    let mut rng = Rng::new(seed);
+    let newest = (network.stack_len() - 1) * OBS_LEN;
+    let mut out = Vec::with_capacity(episodes * steps_per_episode);
+    for _ in 0..episodes {
+        let mut z: [f32; OBS_LEN] = core::array::from_fn(|_| rng.normal());
+        let nan_step = (rng.next_u64() % steps_per_episode as u64) as usize;
+        for step in 0..steps_per_episode {
+            for v in z.iter_mut() {
+                *v = 0.9 * *v + 0.436 * rng.normal();
+            }
+            let mut raw: [f32; OBS_LEN] = core::array::from_fn(|f| {
+                let (offset, scale) = network.normalisation(newest + f);
+                let spike = if rng.next_u64() % 50 == 0 { 6.0 } else { 1.0 };
+                offset + z[f] * spike / scale
+            });
+            if step == nan_step && step > 0 {
+                raw[(rng.next_u64() % OBS_LEN as u64) as usize] = f32::NAN;
+            }
+            out.push((step == 0, Observation::from_array(raw)));
+        }
+    }
+    out
+}
+
+/// Runs the host's policy over `observations` and writes the golden file.
+pub fn record_golden(weights: &[u8], source: GoldenSource, observations: &[(bool, Observation)]) -> Result<Vec<u8>, policy_core::WeightsError> {
+    let mut policy = Policy::<STACK_LEN>::from_bytes(weights)?;
+    let steps: Vec<GoldenStep> = observations
+        .iter()
+        .map(|&(episode_start, observation)| {
+            if episode_start {
+                policy.reset();
+            }
+            let action = policy.act(&observation);
+            let q_values = policy.network().q_values(policy.stack().input()).unwrap_or([f32::NAN; N_ACTIONS]);
+            GoldenStep { episode_start, observation, action, q_values }
+        })
+        .collect();
+    Ok(golden::encode(policy.network().precision(), weights, source, &steps))
+}
+
+/// Where the embedded golden file came from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum GoldenOrigin {
+    Env(PathBuf),
+    Synthetic { seed: u64 },
+}
+
+impl fmt::Display for GoldenOrigin {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Env(p) => write!(f, "{} (from ${GOLDEN_ENV})", p.display()),
+            Self::Synthetic { seed } => write!(f, "synthetic observations, seed {seed:#x}, actions from the host's policy-core"),
+        }
+    }
+}
+
+/// `$CRAWLER_GOLDEN` if set (checked against `weights`), else a synthetic golden file.
+pub fn select_golden(weights: &Weights) -> Result<(Vec<u8>, GoldenOrigin), FixtureError> {
+    let invalid = |path: &Path, error| FixtureError::InvalidGolden { path: path.to_path_buf(), error };
+    if let Some(path) = std::env::var_os(GOLDEN_ENV).filter(|p| !p.is_empty()) {
+        let path = PathBuf::from(path);
+        let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read { path: path.clone(), source })?;
+        let parsed = golden::Golden::from_bytes(&bytes).map_err(|e| invalid(&path, e))?;
+        parsed.check_weights(&weights.bytes).map_err(|e| invalid(&path, e))?;
+        return Ok((bytes, GoldenOrigin::Env(path)));
+    }
+    let network = Network::from_bytes(&weights.bytes).map_err(|error| FixtureError::InvalidWeights { path: "<selected>".into(), error })?;
+    let observations = synthetic_observations(&network, SYNTHETIC_GOLDEN_SEED, SYNTHETIC_EPISODES, SYNTHETIC_STEPS_PER_EPISODE);
+    let bytes = record_golden(&weights.bytes, GoldenSource::Synthetic { seed: SYNTHETIC_GOLDEN_SEED }, &observations)
+        .map_err(|error| FixtureError::InvalidWeights { path: "<selected>".into(), error })?;
+    Ok((bytes, GoldenOrigin::Synthetic { seed: SYNTHETIC_GOLDEN_SEED }))
+}

@@ -1,0 +1,11 @@
+//! Host side of the firmware (issue 5).
+//!
+//! - [`fixtures`]: the weights and golden files an image embeds (shared with the firmware's build).
+//! - [`client`]: the serial-link client, over any byte stream (a QEMU socket, a UART adapter).
+//! - [`qemu`]: runs firmware images in QEMU (self-test, or with the link on a Unix socket).
+//! - [`image`]: flash and RAM use of a firmware ELF.
+
+pub mod client;
+pub mod fixtures;
+pub mod image;
+pub mod qemu;

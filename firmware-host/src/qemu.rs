@@ -1,0 +1,177 @@
+//! Runs firmware images in QEMU through `firmware/qemu-run.sh`, the same runner `cargo run`
+//! uses, so the machine options are defined once.
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::os::unix::net::UnixStream;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use policy_core::Precision;
+
+use crate::client::LinkClient;
+
+/// A board the firmware supports, with its QEMU machine and Rust target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Board {
+    /// Cortex-M4F, 1 MB flash, 128 KB SRAM (QEMU `netduinoplus2`).
+    Stm32f405,
+    /// Cortex-M0, 256 KB flash, 16 KB RAM (QEMU `microbit`).
+    Nrf51822,
+}
+
+impl Board {
+    pub const ALL: [Board; 2] = [Board::Stm32f405, Board::Nrf51822];
+
+    /// The name of its board module, cargo feature and image folder.
+    pub fn name(self) -> &'static str {
+        match self {
+            Board::Stm32f405 => "stm32f405",
+            Board::Nrf51822 => "nrf51822",
+        }
+    }
+
+    pub fn target(self) -> &'static str {
+        match self {
+            Board::Stm32f405 => "thumbv7em-none-eabihf",
+            Board::Nrf51822 => "thumbv6m-none-eabi",
+        }
+    }
+
+    /// The precisions it is built in: the f32 weights (268 KB) do not fit the nRF51's 256 KB flash.
+    pub fn precisions(self) -> &'static [Precision] {
+        match self {
+            Board::Stm32f405 => &[Precision::Int8, Precision::F32],
+            Board::Nrf51822 => &[Precision::Int8],
+        }
+    }
+}
+
+pub fn precision_name(precision: Precision) -> &'static str {
+    match precision {
+        Precision::F32 => "f32",
+        Precision::Int8 => "int8",
+    }
+}
+
+/// The repository root (this crate lives one level below it).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Where `firmware/build.sh` puts an image's ELF: `binary` is `selftest` or `link`.
+pub fn image_path(board: Board, precision: Precision, binary: &str) -> PathBuf {
+    repo_root().join("firmware/target/images").join(format!("{}-{}", board.name(), precision_name(precision))).join(binary)
+}
+
+fn runner(elf: &Path, serial: &str) -> Command {
+    let mut command = Command::new(repo_root().join("firmware/qemu-run.sh"));
+    command.arg(elf).env("CRAWLER_QEMU_SERIAL", serial).stdin(Stdio::null());
+    command
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum QemuError {
+    #[error("{0} does not exist: build it with firmware/build.sh")]
+    MissingImage(PathBuf),
+    #[error("starting QEMU: {0}")]
+    Spawn(std::io::Error),
+    #[error("QEMU still running after {0:?}; killed")]
+    Timeout(Duration),
+    #[error("connecting to QEMU's serial socket: {0}")]
+    Connect(std::io::Error),
+}
+
+/// The outcome of a self-test run.
+#[derive(Debug, Clone)]
+pub struct SelfTest {
+    /// QEMU's exit status was 0 (the firmware called semihosting exit with success).
+    pub passed: bool,
+    /// `key=value` fields of the firmware's `SELFTEST` summary line.
+    pub summary: BTreeMap<String, String>,
+    /// Everything the firmware printed.
+    pub output: String,
+}
+
+impl SelfTest {
+    pub fn number(&self, key: &str) -> Option<u64> {
+        self.summary.get(key)?.parse().ok()
+    }
+}
+
+/// Runs a self-test image to its end.
+pub fn run_selftest(elf: &Path, timeout: Duration) -> Result<SelfTest, QemuError> {
+    if !elf.exists() {
+        return Err(QemuError::MissingImage(elf.to_path_buf()));
+    }
+    let mut child = runner(elf, "null").stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().map_err(QemuError::Spawn)?;
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().map_err(QemuError::Spawn)? {
+            break status;
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(QemuError::Timeout(timeout));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut output = String::new();
+    for pipe in [child.stdout.take().map(|p| Box::new(p) as Box<dyn Read>), child.stderr.take().map(|p| Box::new(p) as Box<dyn Read>)]
+        .into_iter()
+        .flatten()
+    {
+        let mut pipe = pipe;
+        let _ = pipe.read_to_string(&mut output);
+    }
+    let summary = output
+        .lines()
+        .filter_map(|l| l.strip_prefix("SELFTEST "))
+        .last()
+        .map(|l| l.split_whitespace().filter_map(|kv| kv.split_once('=')).map(|(k, v)| (k.to_string(), v.to_string())).collect())
+        .unwrap_or_default();
+    Ok(SelfTest { passed: status.success(), summary, output })
+}
+
+/// A link image running in QEMU with its UART on a Unix socket. Killed when dropped.
+pub struct QemuLink {
+    child: Child,
+    pub client: LinkClient<UnixStream>,
+    _socket_dir: tempfile::TempDir,
+}
+
+impl QemuLink {
+    pub fn start(elf: &Path) -> Result<Self, QemuError> {
+        if !elf.exists() {
+            return Err(QemuError::MissingImage(elf.to_path_buf()));
+        }
+        let socket_dir = tempfile::tempdir().map_err(QemuError::Spawn)?;
+        let socket = socket_dir.path().join("uart.sock");
+        // QEMU listens and holds the guest until we connect.
+        let serial = format!("unix:{},server=on,wait=on", socket.display());
+        let mut child = runner(elf, &serial).stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().map_err(QemuError::Spawn)?;
+        let start = Instant::now();
+        let stream = loop {
+            match UnixStream::connect(&socket) {
+                Ok(s) => break s,
+                Err(e) if start.elapsed() > Duration::from_secs(10) => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(QemuError::Connect(e));
+                }
+                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+            }
+        };
+        stream.set_read_timeout(Some(Duration::from_millis(500))).map_err(QemuError::Connect)?;
+        Ok(Self { child, client: LinkClient::new(stream), _socket_dir: socket_dir })
+    }
+}
+
+impl Drop for QemuLink {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

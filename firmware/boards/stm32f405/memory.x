@@ -1,0 +1,7 @@
+/* STM32F405RG: 1 MB flash, 128 KB contiguous SRAM (SRAM1 + SRAM2; the 64 KB CCM at
+   0x10000000 is not used). */
+MEMORY
+{
+  FLASH : ORIGIN = 0x08000000, LENGTH = 1024K
+  RAM   : ORIGIN = 0x20000000, LENGTH = 128K
+}

@@ -1,0 +1,83 @@
+//! Chooses the board's memory map, the weights file and the golden file, and embeds them.
+//! Which weights and golden file were used is printed as a cargo warning so every build says.
+
+use std::path::{Path, PathBuf};
+
+use firmware_host::fixtures::{self, GOLDEN_ENV, WEIGHTS_ENV};
+use policy_core::Precision;
+
+/// (board feature, Rust target, whether f32 weights fit its flash)
+const BOARDS: [(&str, &str, bool); 2] = [("stm32f405", "thumbv7em-none-eabihf", true), ("nrf51822", "thumbv6m-none-eabi", false)];
+const PRECISION_ENV: &str = "CRAWLER_PRECISION";
+
+fn fail(message: impl std::fmt::Display) -> ! {
+    eprintln!("error: {message}");
+    std::process::exit(1);
+}
+
+fn main() {
+    let manifest = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").unwrap_or_else(|e| fail(e)));
+    let out = PathBuf::from(std::env::var("OUT_DIR").unwrap_or_else(|e| fail(e)));
+    let repo_root = manifest.join("..");
+    let target = std::env::var("TARGET").unwrap_or_default();
+
+    let enabled: Vec<_> = BOARDS.iter().filter(|(b, _, _)| std::env::var_os(format!("CARGO_FEATURE_{}", b.to_uppercase())).is_some()).collect();
+    let &&(board, board_target, f32_fits) = match enabled.as_slice() {
+        [one] => one,
+        _ => fail("enable exactly one board feature: --features stm32f405 or --features nrf51822"),
+    };
+    if target != board_target {
+        fail(format!("board {board} is built for {board_target}, not {target}"));
+    }
+    println!("cargo:rerun-if-env-changed={PRECISION_ENV}");
+    let precision = match std::env::var(PRECISION_ENV).as_deref() {
+        Ok("int8") | Err(_) => Precision::Int8,
+        Ok("f32") => Precision::F32,
+        Ok(other) => fail(format!("{PRECISION_ENV}={other}: expected f32 or int8")),
+    };
+    if precision == Precision::F32 && !f32_fits {
+        fail(format!(
+            "{board}: the f32 network does not fit: 66,944 f32 weights are 267,776 bytes (plus biases, \
+             normalisation and code) and the nRF51822 has 262,144 bytes of flash; build it with {PRECISION_ENV}=int8 \
+             (66,944 one-byte weights)"
+        ));
+    }
+
+    let memory = manifest.join("boards").join(board).join("memory.x");
+    copy(&memory, &out.join("memory.x"));
+    println!("cargo:rustc-link-search={}", out.display());
+    println!("cargo:rerun-if-changed={}", memory.display());
+
+    println!("cargo:rerun-if-env-changed={WEIGHTS_ENV}");
+    println!("cargo:rerun-if-env-changed={GOLDEN_ENV}");
+    for p in [Precision::F32, Precision::Int8] {
+        println!("cargo:rerun-if-changed={}", repo_root.join(fixtures::shipped_weights_path(p)).display());
+    }
+    for var in [WEIGHTS_ENV, GOLDEN_ENV] {
+        if let Some(path) = std::env::var_os(var).filter(|p| !p.is_empty()) {
+            println!("cargo:rerun-if-changed={}", Path::new(&path).display());
+        }
+    }
+    let weights = fixtures::select_weights(&repo_root, precision).unwrap_or_else(|e| fail(e));
+    let (golden, golden_origin) = fixtures::select_golden(&weights).unwrap_or_else(|e| fail(e));
+    write(&out.join("weights.postcard"), &weights.bytes);
+    write(&out.join("golden.postcard"), &golden);
+    let precision_name = match precision {
+        Precision::F32 => "f32",
+        Precision::Int8 => "int8",
+    };
+    println!("cargo:warning={board} {precision_name}: weights {} ({} bytes)", weights.origin, weights.bytes.len());
+    println!("cargo:warning={board} {precision_name}: golden {} ({} bytes)", golden_origin, golden.len());
+    println!("cargo:rustc-env=CRAWLER_WEIGHTS_ORIGIN={}", weights.origin);
+    println!("cargo:rustc-env=CRAWLER_GOLDEN_ORIGIN={golden_origin}");
+    println!("cargo:rustc-env=CRAWLER_PRECISION={precision_name}");
+    println!("cargo:rustc-env=CRAWLER_TARGET={target}");
+}
+
+fn copy(from: &Path, to: &Path) {
+    std::fs::copy(from, to).unwrap_or_else(|e| fail(format!("copying {} to {}: {e}", from.display(), to.display())));
+}
+
+fn write(path: &Path, bytes: &[u8]) {
+    std::fs::write(path, bytes).unwrap_or_else(|e| fail(format!("writing {}: {e}", path.display())));
+}
