@@ -31,7 +31,11 @@ pub struct LinkClient<S> {
 
 impl<S: Read + Write> LinkClient<S> {
     pub fn new(stream: S) -> Self {
-        Self { stream, reader: FrameReader::new(), next_seq: 0 }
+        Self {
+            stream,
+            reader: FrameReader::new(),
+            next_seq: 0,
+        }
     }
 
     /// Writes raw bytes: for tests that send broken frames.
@@ -44,7 +48,8 @@ impl<S: Read + Write> LinkClient<S> {
     pub fn send(&mut self, request: &Request) -> Result<(), ClientError> {
         let mut frame = [0u8; link::MAX_FRAME_LEN];
         // Every request fits a frame (policy-core tests the worst case).
-        let len = link::encode(request, &mut frame).map_err(|_| ClientError::BadReply(FrameError::Oversized))?;
+        let len = link::encode(request, &mut frame)
+            .map_err(|_| ClientError::BadReply(FrameError::Oversized))?;
         self.send_raw(&frame[..len])
     }
 
@@ -55,12 +60,21 @@ impl<S: Read + Write> LinkClient<S> {
             match self.stream.read(&mut byte) {
                 Ok(0) => return Err(ClientError::Closed),
                 Ok(_) => {}
-                Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => return Err(ClientError::Timeout),
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                    ) =>
+                {
+                    return Err(ClientError::Timeout);
+                }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
                 Err(e) => return Err(e.into()),
             }
             if let Some(frame) = self.reader.push(byte[0]) {
-                return frame.and_then(|f| link::decode::<Reply>(f)).map_err(ClientError::BadReply);
+                return frame
+                    .and_then(|f| link::decode::<Reply>(f))
+                    .map_err(ClientError::BadReply);
             }
         }
     }
@@ -112,9 +126,12 @@ impl<S: Read + Write> LinkClient<S> {
             self.send_raw(&[link::DELIMITER])?;
             match self.status() {
                 Ok(status) => return Ok(status),
-                Err(e @ (ClientError::Timeout | ClientError::Refused { .. } | ClientError::Unexpected { .. } | ClientError::BadReply(_))) => {
-                    last = e
-                }
+                Err(
+                    e @ (ClientError::Timeout
+                    | ClientError::Refused { .. }
+                    | ClientError::Unexpected { .. }
+                    | ClientError::BadReply(_)),
+                ) => last = e,
                 Err(e) => return Err(e),
             }
         }

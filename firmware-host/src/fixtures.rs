@@ -10,7 +10,10 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use policy_core::golden::{self, GoldenSource, GoldenStep};
-use policy_core::{DenseLayer, FloatNetwork, INPUT_LEN, N_ACTIONS, Network, OBS_LEN, Observation, Policy, Precision, STACK_LEN};
+use policy_core::{
+    DenseLayer, FloatNetwork, INPUT_LEN, N_ACTIONS, Network, OBS_LEN, Observation, Policy,
+    Precision, STACK_LEN,
+};
 
 /// The paper's Q-network shape: 130-128-128-128-128-9.
 pub const PAPER_SIZES: [usize; 6] = [INPUT_LEN, 128, 128, 128, 128, N_ACTIONS];
@@ -38,15 +41,30 @@ pub fn shipped_weights_path(precision: Precision) -> &'static str {
 #[derive(Debug, thiserror::Error)]
 pub enum FixtureError {
     #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path} is not a valid weights file: {error}")]
-    InvalidWeights { path: PathBuf, error: policy_core::WeightsError },
+    InvalidWeights {
+        path: PathBuf,
+        error: policy_core::WeightsError,
+    },
     #[error("{path} holds {found:?} weights but a {wanted:?} image was asked for")]
-    WrongPrecision { path: PathBuf, found: Precision, wanted: Precision },
-    #[error("{path} holds weights for a stack of {found} observations, the firmware runs {STACK_LEN}")]
+    WrongPrecision {
+        path: PathBuf,
+        found: Precision,
+        wanted: Precision,
+    },
+    #[error(
+        "{path} holds weights for a stack of {found} observations, the firmware runs {STACK_LEN}"
+    )]
     WrongStack { path: PathBuf, found: usize },
     #[error("{path} is not a valid golden file: {error}")]
-    InvalidGolden { path: PathBuf, error: golden::GoldenError },
+    InvalidGolden {
+        path: PathBuf,
+        error: golden::GoldenError,
+    },
     #[error("quantising the stand-in network failed: {0:?}")]
     Quantise(policy_core::QuantiseError),
 }
@@ -64,7 +82,10 @@ impl fmt::Display for WeightsOrigin {
         match self {
             Self::Env(p) => write!(f, "{} (from ${WEIGHTS_ENV})", p.display()),
             Self::Shipped(p) => write!(f, "{} (the shipped policy)", p.display()),
-            Self::Generated { seed } => write!(f, "generated random test network, seed {seed:#x} (no trained policy shipped yet)"),
+            Self::Generated { seed } => write!(
+                f,
+                "generated random test network, seed {seed:#x} (no trained policy shipped yet)"
+            ),
         }
     }
 }
@@ -79,17 +100,34 @@ pub struct Weights {
 /// Picks the weights file for a `precision` image (see the module docs for the order).
 pub fn select_weights(repo_root: &Path, precision: Precision) -> Result<Weights, FixtureError> {
     let from_file = |path: PathBuf, origin: WeightsOrigin| -> Result<Weights, FixtureError> {
-        let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read { path: path.clone(), source })?;
+        let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read {
+            path: path.clone(),
+            source,
+        })?;
         let (found, stack_len) = Network::from_bytes(&bytes)
             .map(|n| (n.precision(), n.stack_len()))
-            .map_err(|error| FixtureError::InvalidWeights { path: path.clone(), error })?;
+            .map_err(|error| FixtureError::InvalidWeights {
+                path: path.clone(),
+                error,
+            })?;
         if found != precision {
-            return Err(FixtureError::WrongPrecision { path, found, wanted: precision });
+            return Err(FixtureError::WrongPrecision {
+                path,
+                found,
+                wanted: precision,
+            });
         }
         if stack_len != STACK_LEN {
-            return Err(FixtureError::WrongStack { path, found: stack_len });
+            return Err(FixtureError::WrongStack {
+                path,
+                found: stack_len,
+            });
         }
-        Ok(Weights { bytes, precision, origin })
+        Ok(Weights {
+            bytes,
+            precision,
+            origin,
+        })
     };
     if let Some(path) = std::env::var_os(WEIGHTS_ENV).filter(|p| !p.is_empty()) {
         let path = PathBuf::from(path);
@@ -99,7 +137,13 @@ pub fn select_weights(repo_root: &Path, precision: Precision) -> Result<Weights,
     if shipped.exists() {
         return from_file(shipped.clone(), WeightsOrigin::Shipped(shipped));
     }
-    Ok(Weights { bytes: test_network_file(precision, TEST_NETWORK_SEED)?, precision, origin: WeightsOrigin::Generated { seed: TEST_NETWORK_SEED } })
+    Ok(Weights {
+        bytes: test_network_file(precision, TEST_NETWORK_SEED)?,
+        precision,
+        origin: WeightsOrigin::Generated {
+            seed: TEST_NETWORK_SEED,
+        },
+    })
 }
 
 /// xorshift64*: enough randomness for test data, no dependency, the same on every machine.
@@ -157,12 +201,20 @@ pub fn test_network(seed: u64) -> FloatNetwork {
 /// synthetic observations the golden file uses.
 pub fn test_network_file(precision: Precision, seed: u64) -> Result<Vec<u8>, FixtureError> {
     let net = test_network(seed);
-    let f32_file = net.encode().map_err(|error| FixtureError::InvalidWeights { path: "<generated>".into(), error })?;
+    let f32_file = net.encode().map_err(|error| FixtureError::InvalidWeights {
+        path: "<generated>".into(),
+        error,
+    })?;
     match precision {
         Precision::F32 => Ok(f32_file),
         Precision::Int8 => {
-            let network = Network::from_bytes(&f32_file).map_err(|error| FixtureError::InvalidWeights { path: "<generated>".into(), error })?;
-            let observations = synthetic_observations(&network, seed ^ 0xCA11, CALIBRATION_INPUTS / 16, 16);
+            let network =
+                Network::from_bytes(&f32_file).map_err(|error| FixtureError::InvalidWeights {
+                    path: "<generated>".into(),
+                    error,
+                })?;
+            let observations =
+                synthetic_observations(&network, seed ^ 0xCA11, CALIBRATION_INPUTS / 16, 16);
             let mut stack = policy_core::StateStack::<STACK_LEN>::new();
             let calibration: Vec<Vec<f32>> = observations
                 .iter()
@@ -184,7 +236,12 @@ pub fn test_network_file(precision: Precision, seed: u64) -> Result<Vec<u8>, Fix
 /// around the network's input normalisation (so stacked values are correlated as in a real
 /// episode), with an occasional spike beyond the calibrated range (int8 input saturation) and,
 /// once per episode, a NaN reading (the policy must answer Stop and not push it).
-pub fn synthetic_observations(network: &Network<'_>, seed: u64, episodes: usize, steps_per_episode: usize) -> Vec<(bool, Observation)> {
+pub fn synthetic_observations(
+    network: &Network<'_>,
+    seed: u64,
+    episodes: usize,
+    steps_per_episode: usize,
+) -> Vec<(bool, Observation)> {
     let mut rng = Rng::new(seed);
     let newest = (network.stack_len() - 1) * OBS_LEN;
     let mut out = Vec::with_capacity(episodes * steps_per_episode);
@@ -210,7 +267,11 @@ pub fn synthetic_observations(network: &Network<'_>, seed: u64, episodes: usize,
 }
 
 /// Runs the host's policy over `observations` and writes the golden file.
-pub fn record_golden(weights: &[u8], source: GoldenSource, observations: &[(bool, Observation)]) -> Result<Vec<u8>, policy_core::WeightsError> {
+pub fn record_golden(
+    weights: &[u8],
+    source: GoldenSource,
+    observations: &[(bool, Observation)],
+) -> Result<Vec<u8>, policy_core::WeightsError> {
     let mut policy = Policy::<STACK_LEN>::from_bytes(weights)?;
     let steps: Vec<GoldenStep> = observations
         .iter()
@@ -219,11 +280,24 @@ pub fn record_golden(weights: &[u8], source: GoldenSource, observations: &[(bool
                 policy.reset();
             }
             let action = policy.act(&observation);
-            let q_values = policy.network().q_values(policy.stack().input()).unwrap_or([f32::NAN; N_ACTIONS]);
-            GoldenStep { episode_start, observation, action, q_values }
+            let q_values = policy
+                .network()
+                .q_values(policy.stack().input())
+                .unwrap_or([f32::NAN; N_ACTIONS]);
+            GoldenStep {
+                episode_start,
+                observation,
+                action,
+                q_values,
+            }
         })
         .collect();
-    Ok(golden::encode(policy.network().precision(), weights, source, &steps))
+    Ok(golden::encode(
+        policy.network().precision(),
+        weights,
+        source,
+        &steps,
+    ))
 }
 
 /// Where the embedded golden file came from.
@@ -237,24 +311,58 @@ impl fmt::Display for GoldenOrigin {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Env(p) => write!(f, "{} (from ${GOLDEN_ENV})", p.display()),
-            Self::Synthetic { seed } => write!(f, "synthetic observations, seed {seed:#x}, actions from the host's policy-core"),
+            Self::Synthetic { seed } => write!(
+                f,
+                "synthetic observations, seed {seed:#x}, actions from the host's policy-core"
+            ),
         }
     }
 }
 
 /// `$CRAWLER_GOLDEN` if set (checked against `weights`), else a synthetic golden file.
 pub fn select_golden(weights: &Weights) -> Result<(Vec<u8>, GoldenOrigin), FixtureError> {
-    let invalid = |path: &Path, error| FixtureError::InvalidGolden { path: path.to_path_buf(), error };
+    let invalid = |path: &Path, error| FixtureError::InvalidGolden {
+        path: path.to_path_buf(),
+        error,
+    };
     if let Some(path) = std::env::var_os(GOLDEN_ENV).filter(|p| !p.is_empty()) {
         let path = PathBuf::from(path);
-        let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read { path: path.clone(), source })?;
+        let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read {
+            path: path.clone(),
+            source,
+        })?;
         let parsed = golden::Golden::from_bytes(&bytes).map_err(|e| invalid(&path, e))?;
-        parsed.check_weights(&weights.bytes).map_err(|e| invalid(&path, e))?;
+        parsed
+            .check_weights(&weights.bytes)
+            .map_err(|e| invalid(&path, e))?;
         return Ok((bytes, GoldenOrigin::Env(path)));
     }
-    let network = Network::from_bytes(&weights.bytes).map_err(|error| FixtureError::InvalidWeights { path: "<selected>".into(), error })?;
-    let observations = synthetic_observations(&network, SYNTHETIC_GOLDEN_SEED, SYNTHETIC_EPISODES, SYNTHETIC_STEPS_PER_EPISODE);
-    let bytes = record_golden(&weights.bytes, GoldenSource::Synthetic { seed: SYNTHETIC_GOLDEN_SEED }, &observations)
-        .map_err(|error| FixtureError::InvalidWeights { path: "<selected>".into(), error })?;
-    Ok((bytes, GoldenOrigin::Synthetic { seed: SYNTHETIC_GOLDEN_SEED }))
+    let network =
+        Network::from_bytes(&weights.bytes).map_err(|error| FixtureError::InvalidWeights {
+            path: "<selected>".into(),
+            error,
+        })?;
+    let observations = synthetic_observations(
+        &network,
+        SYNTHETIC_GOLDEN_SEED,
+        SYNTHETIC_EPISODES,
+        SYNTHETIC_STEPS_PER_EPISODE,
+    );
+    let bytes = record_golden(
+        &weights.bytes,
+        GoldenSource::Synthetic {
+            seed: SYNTHETIC_GOLDEN_SEED,
+        },
+        &observations,
+    )
+    .map_err(|error| FixtureError::InvalidWeights {
+        path: "<selected>".into(),
+        error,
+    })?;
+    Ok((
+        bytes,
+        GoldenOrigin::Synthetic {
+            seed: SYNTHETIC_GOLDEN_SEED,
+        },
+    ))
 }

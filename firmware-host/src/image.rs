@@ -21,18 +21,29 @@ pub struct ImageSize {
 #[derive(Debug, thiserror::Error)]
 pub enum ImageError {
     #[error("cannot read {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path} is not an ELF file: {source}")]
     Parse { path: String, source: object::Error },
 }
 
 pub fn image_size(elf: &Path) -> Result<ImageSize, ImageError> {
     let path = elf.display().to_string();
-    let data = std::fs::read(elf).map_err(|source| ImageError::Read { path: path.clone(), source })?;
+    let data = std::fs::read(elf).map_err(|source| ImageError::Read {
+        path: path.clone(),
+        source,
+    })?;
     let file = object::File::parse(&*data).map_err(|source| ImageError::Parse { path, source })?;
-    let mut size = ImageSize { flash_bytes: 0, ram_bytes: 0 };
+    let mut size = ImageSize {
+        flash_bytes: 0,
+        ram_bytes: 0,
+    };
     for section in file.sections() {
-        let SectionFlags::Elf { sh_flags, .. } = section.flags() else { continue };
+        let SectionFlags::Elf { sh_flags, .. } = section.flags() else {
+            continue;
+        };
         if sh_flags.0 & SHF_ALLOC == 0 || section.size() == 0 {
             continue;
         }

@@ -62,12 +62,18 @@ pub fn repo_root() -> PathBuf {
 
 /// Where `firmware/build.sh` puts an image's ELF: `binary` is `selftest` or `link`.
 pub fn image_path(board: Board, precision: Precision, binary: &str) -> PathBuf {
-    repo_root().join("firmware/target/images").join(format!("{}-{}", board.name(), precision_name(precision))).join(binary)
+    repo_root()
+        .join("firmware/target/images")
+        .join(format!("{}-{}", board.name(), precision_name(precision)))
+        .join(binary)
 }
 
 fn runner(elf: &Path, serial: &str) -> Command {
     let mut command = Command::new(repo_root().join("firmware/qemu-run.sh"));
-    command.arg(elf).env("CRAWLER_QEMU_SERIAL", serial).stdin(Stdio::null());
+    command
+        .arg(elf)
+        .env("CRAWLER_QEMU_SERIAL", serial)
+        .stdin(Stdio::null());
     command
 }
 
@@ -105,7 +111,11 @@ pub fn run_selftest(elf: &Path, timeout: Duration) -> Result<SelfTest, QemuError
     if !elf.exists() {
         return Err(QemuError::MissingImage(elf.to_path_buf()));
     }
-    let mut child = runner(elf, "null").stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().map_err(QemuError::Spawn)?;
+    let mut child = runner(elf, "null")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(QemuError::Spawn)?;
     let start = Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait().map_err(QemuError::Spawn)? {
@@ -119,20 +129,32 @@ pub fn run_selftest(elf: &Path, timeout: Duration) -> Result<SelfTest, QemuError
         std::thread::sleep(Duration::from_millis(20));
     };
     let mut output = String::new();
-    for pipe in [child.stdout.take().map(|p| Box::new(p) as Box<dyn Read>), child.stderr.take().map(|p| Box::new(p) as Box<dyn Read>)]
-        .into_iter()
-        .flatten()
+    for pipe in [
+        child.stdout.take().map(|p| Box::new(p) as Box<dyn Read>),
+        child.stderr.take().map(|p| Box::new(p) as Box<dyn Read>),
+    ]
+    .into_iter()
+    .flatten()
     {
         let mut pipe = pipe;
         let _ = pipe.read_to_string(&mut output);
     }
     let summary = output
         .lines()
-        .filter_map(|l| l.strip_prefix("SELFTEST "))
+        .filter_map(|l| l.strip_prefix("SELFTEST ").filter(|s| s.contains('=')))
         .last()
-        .map(|l| l.split_whitespace().filter_map(|kv| kv.split_once('=')).map(|(k, v)| (k.to_string(), v.to_string())).collect())
+        .map(|l| {
+            l.split_whitespace()
+                .filter_map(|kv| kv.split_once('='))
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect()
+        })
         .unwrap_or_default();
-    Ok(SelfTest { passed: status.success(), summary, output })
+    Ok(SelfTest {
+        passed: status.success(),
+        summary,
+        output,
+    })
 }
 
 /// A link image running in QEMU with its UART on a Unix socket. Killed when dropped.
@@ -151,7 +173,11 @@ impl QemuLink {
         let socket = socket_dir.path().join("uart.sock");
         // QEMU listens and holds the guest until we connect.
         let serial = format!("unix:{},server=on,wait=on", socket.display());
-        let mut child = runner(elf, &serial).stdout(Stdio::null()).stderr(Stdio::inherit()).spawn().map_err(QemuError::Spawn)?;
+        let mut child = runner(elf, &serial)
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(QemuError::Spawn)?;
         let start = Instant::now();
         let stream = loop {
             match UnixStream::connect(&socket) {
@@ -164,8 +190,14 @@ impl QemuLink {
                 Err(_) => std::thread::sleep(Duration::from_millis(20)),
             }
         };
-        stream.set_read_timeout(Some(Duration::from_millis(500))).map_err(QemuError::Connect)?;
-        Ok(Self { child, client: LinkClient::new(stream), _socket_dir: socket_dir })
+        stream
+            .set_read_timeout(Some(Duration::from_millis(500)))
+            .map_err(QemuError::Connect)?;
+        Ok(Self {
+            child,
+            client: LinkClient::new(stream),
+            _socket_dir: socket_dir,
+        })
     }
 }
 
