@@ -137,7 +137,7 @@ run_in_vm() {
     mkfifo "$job/stderr.fifo"
     cat "$job/stderr.fifo" >&2 &
     timeout --foreground -k 5 "${VCAN_VM_TIMEOUT_S:-1800}" qemu-system-x86_64 \
-        -accel tcg -m "${VCAN_VM_MEMORY_MB:-1024}" -smp "${VCAN_VM_CPUS:-2}" \
+        -accel tcg -cpu max -m "${VCAN_VM_MEMORY_MB:-1024}" -smp "${VCAN_VM_CPUS:-2}" \
         -display none -monitor none -no-reboot \
         -serial stdio -serial "file:$job/stderr.fifo" -serial "file:$vm_dir/console.log" \
         -kernel "$kernel" -initrd "$vm_dir/initrd.gz" \

@@ -1,0 +1,162 @@
+#!/usr/bin/env python3
+"""A CiA 402 velocity drive played by python-canopen's LocalNode, independent of can-bridge.
+
+Boots (boot-up message, heartbeat), obeys NMT, takes modes of operation by SDO, runs the
+CiA 402 power state machine on RPDO1 controlwords, follows target velocity in operation enabled
+and reports statusword + velocity actual value in TPDO1. Prints one JSON object per event on
+stdout; ends on SIGTERM/SIGINT or after --seconds.
+"""
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+import time
+
+import canopen
+
+EDS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "cia402_drive.eds")
+
+# Statuswords of the CiA 402 power states (DS402 table "state coding").
+STATUSWORD = {
+    "SWITCH ON DISABLED": 0x0040,
+    "READY TO SWITCH ON": 0x0021,
+    "SWITCHED ON": 0x0023,
+    "OPERATION ENABLED": 0x0027,
+    "QUICK STOP ACTIVE": 0x0007,
+    "FAULT": 0x0008,
+}
+
+
+def next_state(state, controlword):
+    """DS402 device control: the state after a controlword."""
+    if state == "FAULT":
+        return "SWITCH ON DISABLED" if controlword & 0x80 else "FAULT"
+    disable_voltage = controlword & 0x82 == 0x00
+    quick_stop = controlword & 0x86 == 0x02
+    shutdown = controlword & 0x87 == 0x06
+    switch_on = controlword & 0x8F == 0x07
+    enable = controlword & 0x8F == 0x0F
+    if state == "SWITCH ON DISABLED":
+        return "READY TO SWITCH ON" if shutdown else state
+    if disable_voltage:
+        return "SWITCH ON DISABLED"
+    if state == "READY TO SWITCH ON":
+        if quick_stop:
+            return "SWITCH ON DISABLED"
+        return "SWITCHED ON" if switch_on or enable else state
+    if state == "SWITCHED ON":
+        if quick_stop:
+            return "SWITCH ON DISABLED"
+        if shutdown:
+            return "READY TO SWITCH ON"
+        return "OPERATION ENABLED" if enable else state
+    if state == "OPERATION ENABLED":
+        if quick_stop:
+            return "QUICK STOP ACTIVE"
+        if shutdown:
+            return "READY TO SWITCH ON"
+        return "SWITCHED ON" if switch_on else state
+    if state == "QUICK STOP ACTIVE":
+        return "OPERATION ENABLED" if enable else state
+    return state
+
+
+class Drive:
+    def __init__(self, network, node_id, emit):
+        self.node = canopen.LocalNode(node_id, EDS)
+        network.add_node(self.node)
+        self.node_id = node_id
+        self.emit = emit
+        self.state = "SWITCH ON DISABLED"
+        self.target_velocity = 0
+        self.last_controlword = None
+        self.lock = threading.Lock()
+        self.node.add_write_callback(self.on_write)
+        self.node.rpdo.read(from_od=True)
+        self.node.tpdo.read(from_od=True)
+        self.node.rpdo[1].add_callback(self.on_rpdo)
+        self.nmt_state = None
+
+    def boot(self):
+        self.node.nmt.send_command(0x81)  # INITIALISING: sends the boot-up message
+        self.node.nmt.send_command(0x80)  # PRE-OPERATIONAL: starts the heartbeat (0x1017)
+
+    def on_write(self, index, subindex, od, data):
+        if index == 0x6060:
+            self.emit(event="mode_of_operation", node=self.node_id, value=int.from_bytes(data, "little", signed=True))
+
+    def on_rpdo(self, pdo_map):
+        if self.node.nmt.state != "OPERATIONAL":
+            return
+        controlword = pdo_map["Controlword"].raw
+        target_velocity = pdo_map["Target velocity"].raw
+        with self.lock:
+            old = self.state
+            self.state = next_state(self.state, controlword)
+            if self.state == "OPERATION ENABLED" and self.node.sdo["Modes of operation"].raw in (3, 9):
+                self.target_velocity = target_velocity
+            else:
+                self.target_velocity = 0
+            if controlword != self.last_controlword or old != self.state:
+                self.emit(event="controlword", node=self.node_id, value=controlword, state=self.state)
+            self.last_controlword = controlword
+            self.emit_velocity_change()
+
+    def emit_velocity_change(self):
+        if getattr(self, "_last_emitted_velocity", None) != self.target_velocity:
+            self._last_emitted_velocity = self.target_velocity
+            self.emit(event="velocity", node=self.node_id, value=self.target_velocity, state=self.state)
+
+    def report(self):
+        nmt = self.node.nmt.state
+        if nmt != self.nmt_state:
+            self.nmt_state = nmt
+            self.emit(event="nmt", node=self.node_id, state=nmt)
+        if nmt != "OPERATIONAL":
+            return
+        with self.lock:
+            tpdo = self.node.tpdo[1]
+            tpdo["Statusword"].raw = STATUSWORD[self.state]
+            tpdo["Velocity actual value"].raw = self.target_velocity
+            tpdo.transmit()
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--iface", default="vcan0")
+    parser.add_argument("--nodes", type=int, nargs="+", required=True)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--tpdo-period-ms", type=float, default=20.0)
+    args = parser.parse_args()
+
+    started = time.monotonic()
+    out_lock = threading.Lock()
+
+    def emit(**fields):
+        fields["t"] = round(time.monotonic() - started, 6)
+        with out_lock:
+            print(json.dumps(fields), flush=True)
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    network = canopen.Network()
+    network.connect(interface="socketcan", channel=args.iface)
+    drives = [Drive(network, node_id, emit) for node_id in args.nodes]
+    for drive in drives:
+        drive.boot()
+    emit(event="ready")
+    deadline = started + args.seconds
+    while not stop.is_set() and time.monotonic() < deadline:
+        for drive in drives:
+            drive.report()
+        stop.wait(args.tpdo_period_ms / 1000.0)
+    network.disconnect()
+    emit(event="exit")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

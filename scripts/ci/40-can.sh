@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# can-bridge (issue 6): unit and property tests, the no_std build for Cortex-M, the vcan suite with
+# independent peers (candump, cantools, python-canopen, python-can ODrive) and the 1 kHz bench in
+# one VM boot (scripts/vcan/run-with-vcan.sh), and a short fuzz run of the frame decoders.
+# Figures: target/reports/can-bridge.json.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+repo=$PWD
+scripts/need apt qemu-system-x86 busybox-static cpio can-utils iproute2 file
+scripts/need pip python-can cantools canopen
+
+cargo test --release -p can-bridge
+# The frame layer without default features is no_std: it must build for a Cortex-M4F.
+CARGO_TARGET_DIR=target/thumb scripts/thumb-cargo thumbv7em-none-eabihf build --release -p can-bridge --no-default-features
+
+# Build the vcan test binary on the host; it runs unchanged inside the VM (/ is shared read-only).
+test_binary=$(cargo test --release -p can-bridge --test vcan --no-run --message-format=json 2>/dev/null |
+    python3 -c 'import json,sys
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "vcan" and m.get("executable"):
+        print(m["executable"])')
+bridge_binary=$(dirname "$(dirname "$test_binary")")/can-bridge
+[ -x "$test_binary" ] && [ -x "$bridge_binary" ] || { echo "40-can: test or bridge binary missing" >&2; exit 1; }
+mkdir -p target/reports
+rm -f target/reports/can-bridge.json
+VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh bash -c '
+    set -e
+    "$1" --include-ignored --test-threads=1 --color never
+    "$2" bench --iface vcan0 --rate-hz 1000 --seconds 5 --report
+' vcan-suite "$test_binary" "$bridge_binary"
+
+scripts/need cargo cargo-fuzz
+seconds=${FUZZ_SECONDS:-15}
+fuzz_report="["
+for target in decode_frames protocol_state_machines; do
+    log=target/reports/fuzz-can-bridge-$target.log
+    (cd can-bridge && RUSTC_BOOTSTRAP=1 cargo fuzz run "$target" -- -max_total_time="$seconds") >"$log" 2>&1 || {
+        tail -40 "$log"
+        echo "can-bridge fuzz target $target found a crash (log: $log)" >&2
+        exit 1
+    }
+    runs=$(sed -n 's/^Done \([0-9]*\) runs.*/\1/p' "$log")
+    fuzz_report+="{\"target\":\"$target\",\"seconds\":$seconds,\"runs\":$runs,\"crashes\":0},"
+done
+python3 - "${fuzz_report%,}]" <<'PY'
+import json, sys
+path = "target/reports/can-bridge.json"
+report = json.load(open(path))
+report["fuzz"] = json.loads(sys.argv[1])
+json.dump(report, open(path, "w"), indent=2)
+print(json.dumps(report, indent=2))
+PY
