@@ -12,6 +12,7 @@ pub mod action;
 #[cfg(feature = "alloc")]
 pub mod encode;
 pub mod golden;
+pub mod int8_kernel;
 pub mod link;
 pub mod network;
 pub mod observation;

@@ -235,10 +235,10 @@ impl<'a> Network<'a> {
         let mut q = [0i32; N_ACTIONS];
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
-            let x = &a[..layer.d_in];
+            let mut products = [0i32; MAX_WIDTH];
+            crate::int8_kernel::matvec(layer.weights, &a[..layer.d_in], &mut products[..layer.d_out]);
             for j in 0..layer.d_out {
-                let row = &layer.weights[j * layer.d_in..(j + 1) * layer.d_in];
-                let acc = i32_at(layer.bias, j).wrapping_add(dot_i8(row, x));
+                let acc = i32_at(layer.bias, j).wrapping_add(products[j]);
                 let scaled = requantise(acc, i32_at(layer.multiplier, j), layer.shift[j]);
                 if l == last {
                     q[j] = scaled;
@@ -300,24 +300,6 @@ fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
 
 /// Largest hidden activation code: ReLU outputs use the full unsigned 8-bit range.
 pub const HIDDEN_MAX: u8 = u8::MAX;
-
-/// Sixteen lanes of partial sums, like `dot_f32`; i16 x i16 products are what SIMD units (and
-/// the Cortex-M4's SMLAD) multiply in pairs. No lane can overflow: |w| <= 127, |x| <= 255 and at
-/// most MAX_WIDTH / 16 terms per lane.
-fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
-    const LANES: usize = 16;
-    let mut acc = [0i32; LANES];
-    let chunks = x.len() / LANES;
-    for (w, x) in row.chunks_exact(LANES).zip(x.chunks_exact(LANES)) {
-        let (Ok(w), Ok(x)) = (<&[u8; LANES]>::try_from(w), <&[i16; LANES]>::try_from(x)) else { continue };
-        let w: [i16; LANES] = core::array::from_fn(|k| w[k] as i8 as i16);
-        for k in 0..LANES {
-            acc[k] += w[k] as i32 * x[k] as i32;
-        }
-    }
-    let tail: i32 = (chunks * LANES..x.len()).map(|i| row[i] as i8 as i32 * x[i] as i32).sum();
-    acc.iter().sum::<i32>() + tail
-}
 
 /// Round to nearest and saturate to the symmetric int8 range (-127..=127).
 fn quantise_input(scaled: f32) -> i8 {
