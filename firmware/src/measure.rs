@@ -55,13 +55,30 @@ impl<T: TickTimer> InstructionCounter<T> {
     }
 }
 
-/// Deepest stack use since reset, in bytes: cortex-m-rt's `paint-stack` fills the stack with
+unsafe extern "C" {
+    static _stack_start: u32;
+    static _stack_end: u32;
+}
+
+/// Paints the free stack below the caller again, so the next [`stack_high_water_bytes`]
+/// measures what runs after this call (plus the frames live above it), not earlier set-up.
+/// Nothing else may use the stack meanwhile: the firmware enables no interrupts.
+#[inline(always)]
+pub fn repaint_stack() {
+    /// Clearance below the stack pointer for this inlined function's own spills.
+    const MARGIN: usize = 256;
+    let sp = cortex_m::register::msp::read() as usize;
+    let mut word = &raw const _stack_end as usize;
+    while word + 4 + MARGIN <= sp {
+        // SAFETY: below the stack pointer (minus the margin) and above the statics: unused RAM.
+        unsafe { core::ptr::write_volatile(word as *mut u32, cortex_m_rt::STACK_PAINT_VALUE) };
+        word += 4;
+    }
+}
+
+/// Deepest stack use since reset (or the last [`repaint_stack`]), in bytes: cortex-m-rt's `paint-stack` fills the stack with
 /// a pattern before `main`; the lowest word no longer holding it marks the high-water mark.
 pub fn stack_high_water_bytes() -> usize {
-    unsafe extern "C" {
-        static _stack_start: u32;
-        static _stack_end: u32;
-    }
     let top = &raw const _stack_start as usize;
     let mut word = &raw const _stack_end as usize;
     // SAFETY: every address between the linker's stack bounds is RAM.

@@ -8,7 +8,7 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use crawler_firmware::board::{self, CPU, NAME};
 use crawler_firmware::embedded::{self, GOLDEN_ORIGIN, PRECISION, TARGET, WEIGHTS_ORIGIN};
-use crawler_firmware::measure::{InstructionCounter, stack_high_water_bytes};
+use crawler_firmware::measure::{InstructionCounter, repaint_stack, stack_high_water_bytes};
 use policy_core::golden::Golden;
 use policy_core::{N_ACTIONS, Policy, STACK_LEN};
 
@@ -30,6 +30,10 @@ fn main() -> ! {
     let golden = Golden::from_bytes(embedded::golden()).unwrap_or_else(|e| fail(&e));
     golden.check_weights(embedded::weights()).unwrap_or_else(|e| fail(&e));
     let mut counter = InstructionCounter::calibrate(board.timer);
+    #[cfg(target_feature = "dsp")]
+    check_dsp_kernel();
+    // The stack figure is for the policy, not for the checks above.
+    repaint_stack();
 
     let (mut steps, mut mismatches, mut q_mismatches) = (0u32, 0u32, 0u32);
     // Over the steps that ran the network (a rejected observation skips it).
@@ -88,6 +92,48 @@ fn main() -> ! {
     hprintln!("SELFTEST PASSED");
     debug::exit(debug::EXIT_SUCCESS);
     loop {}
+}
+
+/// The SMLAD kernel against the portable one on shapes that exercise every path (passes of
+/// three rows, left-over rows, inputs beyond the 16-wide loop, no loop at all) and on extreme
+/// values (weights -128/127, activations -127..=255).
+#[cfg(target_feature = "dsp")]
+#[inline(never)] // its buffers must not sit in main's frame, under the measured stack
+fn check_dsp_kernel() {
+    use policy_core::int8_kernel::{dsp, matvec_portable};
+    const SHAPES: [(usize, usize); 7] = [(130, 16), (128, 9), (256, 4), (16, 3), (17, 5), (7, 2), (1, 1)];
+    let mut seed = 0x2545_F491u32;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 17;
+        seed ^= seed << 5;
+        seed
+    };
+    // Small enough that this check's stack frame stays below the policy's.
+    let mut weights = [0u8; 130 * 16];
+    let mut x = [0i16; 256];
+    let (mut cases, mut differences) = (0u32, 0u32);
+    for (d_in, d_out) in SHAPES {
+        for _ in 0..4 {
+            for w in &mut weights[..d_in * d_out] {
+                let v = next();
+                *w = [0x80, 0x7F, 0x81, v as u8][(v >> 8) as usize % 4];
+            }
+            for a in &mut x[..d_in] {
+                let v = next();
+                *a = [-127, 255, 0, (v % 383) as i16 - 127][(v >> 9) as usize % 4];
+            }
+            let (mut fast, mut portable) = ([0i32; 16], [0i32; 16]);
+            dsp::matvec(&weights[..d_in * d_out], &x[..d_in], &mut fast[..d_out]);
+            matvec_portable(&weights[..d_in * d_out], &x[..d_in], &mut portable[..d_out]);
+            cases += 1;
+            differences += (fast != portable) as u32;
+        }
+    }
+    hprintln!("SMLAD kernel vs portable kernel: {} cases, {} differ", cases, differences);
+    if differences > 0 {
+        fail(&"the SMLAD kernel differs from the portable kernel");
+    }
 }
 
 #[panic_handler]
