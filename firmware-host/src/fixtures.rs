@@ -9,9 +9,9 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use policy_core::golden::{self, GoldenSource, GoldenStep};
+use policy_core::golden::{self, GoldenSource};
 use policy_core::{
-    DenseLayer, FloatNetwork, INPUT_LEN, N_ACTIONS, Network, OBS_LEN, Observation, Policy,
+    DenseLayer, FloatNetwork, INPUT_LEN, N_ACTIONS, Network, OBS_LEN, Observation,
     Precision, STACK_LEN,
 };
 
@@ -267,37 +267,15 @@ pub fn synthetic_observations(
 }
 
 /// Runs the host's policy over `observations` and writes the golden file.
-pub fn record_golden(
-    weights: &[u8],
-    source: GoldenSource,
-    observations: &[(bool, Observation)],
-) -> Result<Vec<u8>, policy_core::WeightsError> {
-    let mut policy = Policy::<STACK_LEN>::from_bytes(weights)?;
-    let steps: Vec<GoldenStep> = observations
-        .iter()
-        .map(|&(episode_start, observation)| {
-            if episode_start {
-                policy.reset();
-            }
-            let action = policy.act(&observation);
-            let q_values = policy
-                .network()
-                .q_values(policy.stack().input())
-                .unwrap_or([f32::NAN; N_ACTIONS]);
-            GoldenStep {
-                episode_start,
-                observation,
-                action,
-                q_values,
-            }
-        })
-        .collect();
-    Ok(golden::encode(
-        policy.network().precision(),
-        weights,
-        source,
-        &steps,
-    ))
+pub fn record_golden(weights: &[u8], source: GoldenSource, observations: &[(bool, Observation)]) -> Result<Vec<u8>, policy_core::WeightsError> {
+    let mut recorder = golden::Recorder::new(weights)?;
+    for (episode_start, observation) in observations {
+        if *episode_start {
+            recorder.start_episode();
+        }
+        recorder.act(observation);
+    }
+    Ok(recorder.finish(source))
 }
 
 /// Where the embedded golden file came from.

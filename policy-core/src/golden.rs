@@ -30,7 +30,7 @@ pub struct GoldenHeader {
     pub magic: [u8; 4],
     pub version: u16,
     pub precision: Precision,
-    /// CRC-32 of the whole weights file that produced the actions ([`weights_id`]).
+    /// The weights file that produced the actions ([`weights_id`]).
     pub weights_id: u32,
     pub steps: u32,
     pub source: GoldenSource,
@@ -83,9 +83,11 @@ impl core::fmt::Display for GoldenError {
 
 impl core::error::Error for GoldenError {}
 
-/// Identifies a weights file: the CRC-32 of all its bytes.
+/// Identifies a weights file: the CRC-32 of all but its last four bytes, which for a weights
+/// file is the CRC it stores over its body. (The CRC of a whole file that ends in its own CRC is
+/// the same constant for every file, so it cannot serve.)
 pub fn weights_id(weights_file: &[u8]) -> u32 {
-    CRC.checksum(weights_file)
+    CRC.checksum(&weights_file[..weights_file.len().saturating_sub(CRC_LEN)])
 }
 
 /// A checked golden file, borrowed.
@@ -165,6 +167,42 @@ pub fn encode(precision: Precision, weights_file: &[u8], source: GoldenSource, s
     let crc = CRC.checksum(&bytes);
     bytes.extend_from_slice(&crc.to_le_bytes());
     bytes
+}
+
+/// Records a golden file while the host's policy drives: in a simulator loop, call
+/// [`start_episode`](Self::start_episode) at every reset and [`act`](Self::act) for every
+/// observation (its answer is the action to apply), then [`finish`](Self::finish).
+#[cfg(feature = "alloc")]
+pub struct Recorder<'a> {
+    weights_file: &'a [u8],
+    policy: crate::Policy<'a, { crate::STACK_LEN }>,
+    steps: alloc::vec::Vec<GoldenStep>,
+    episode_start: bool,
+}
+
+#[cfg(feature = "alloc")]
+impl<'a> Recorder<'a> {
+    pub fn new(weights_file: &'a [u8]) -> Result<Self, crate::WeightsError> {
+        let policy = crate::Policy::from_bytes(weights_file)?;
+        Ok(Self { weights_file, policy, steps: alloc::vec::Vec::new(), episode_start: true })
+    }
+
+    pub fn start_episode(&mut self) {
+        self.policy.reset();
+        self.episode_start = true;
+    }
+
+    pub fn act(&mut self, observation: &Observation) -> Action {
+        let action = self.policy.act(observation);
+        // The constructor checked the widths, so q_values cannot fail.
+        let q_values = self.policy.network().q_values(self.policy.stack().input()).unwrap_or([f32::NAN; N_ACTIONS]);
+        self.steps.push(GoldenStep { episode_start: core::mem::take(&mut self.episode_start), observation: *observation, action, q_values });
+        action
+    }
+
+    pub fn finish(self, source: GoldenSource) -> alloc::vec::Vec<u8> {
+        encode(self.policy.network().precision(), self.weights_file, source, &self.steps)
+    }
 }
 
 #[cfg(all(test, feature = "alloc"))]
