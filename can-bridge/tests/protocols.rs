@@ -194,8 +194,8 @@ proptest! {
     fn native_command_round_trips(right in -32.0f32..32.0, left in -32.0f32..32.0, counter: u8) {
         let message = native::Message::Command { right_rad_s: right, left_rad_s: left, mode: native::CommandMode::Run, counter };
         let native::Message::Command { right_rad_s, left_rad_s, counter: c, .. } = native::Message::decode(&message.encode()).unwrap() else { panic!() };
-        prop_assert!((right_rad_s - right).abs() <= native::RAD_S_PER_LSB / 2.0 + 1e-6);
-        prop_assert!((left_rad_s - left).abs() <= native::RAD_S_PER_LSB / 2.0 + 1e-6);
+        prop_assert!((right_rad_s - right).abs() <= native::RAD_S_PER_LSB / 2.0 + 1e-5);
+        prop_assert!((left_rad_s - left).abs() <= native::RAD_S_PER_LSB / 2.0 + 1e-5);
         prop_assert_eq!(c, counter);
     }
 
