@@ -1,0 +1,213 @@
+//! The learner: online and target Q-networks, the optimiser, the TD update.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::nn::loss::HuberLossConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::ModuleRecord;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use policy_core::{FloatNetwork, N_ACTIONS};
+
+use super::config::{DqnConfig, LossKind};
+use super::network::{QNetwork, tensor_values};
+use super::normalise::Normaliser;
+use super::replay::Batch;
+
+/// TD targets `r + discount * Q'(s', a*)`, where a* is the target network's own argmax (DQN)
+/// or the online network's argmax (double DQN, `next_q_online` given). `discount` already holds
+/// gamma^n and is 0 at the end of an episode. Q arrays are `[batch, 9]` row-major.
+pub fn td_targets(rewards: &[f32], discounts: &[f32], next_q_target: &[f32], next_q_online: Option<&[f32]>) -> Vec<f32> {
+    rewards
+        .iter()
+        .zip(discounts)
+        .enumerate()
+        .map(|(b, (&r, &discount))| {
+            let target_row = &next_q_target[b * N_ACTIONS..(b + 1) * N_ACTIONS];
+            let value = match next_q_online {
+                Some(online) => target_row[argmax(&online[b * N_ACTIONS..(b + 1) * N_ACTIONS])],
+                None => target_row.iter().copied().fold(f32::NEG_INFINITY, f32::max),
+            };
+            // discount 0 means terminal: the next state's value is not used at all.
+            if discount == 0.0 { r } else { r + discount * value }
+        })
+        .collect()
+}
+
+fn argmax(values: &[f32]) -> usize {
+    values.iter().enumerate().fold(0, |best, (i, &v)| if v > values[best] { i } else { best })
+}
+
+/// Online network (trained), target network (a frozen copy), Adam, and the input normalisation.
+pub struct Agent {
+    /// Plain CPU device: the target network and every graph-free forward pass live here.
+    plain: Device,
+    /// The same device with autodiff, for the online network.
+    device: Device,
+    online: QNetwork,
+    target: QNetwork,
+    optimizer: ModuleOptimizer,
+    normaliser: Normaliser,
+    learning_rate: f64,
+    loss: LossKind,
+    huber_delta: f32,
+    double_dqn: bool,
+    updates: u64,
+    scratch_states: Vec<f32>,
+    scratch_next: Vec<f32>,
+}
+
+/// File names inside a checkpoint directory.
+const ONLINE_FILE: &str = "online.bpk";
+const TARGET_FILE: &str = "target.bpk";
+const OPTIMIZER_FILE: &str = "optimizer.bpk";
+
+#[derive(Debug, thiserror::Error)]
+#[error("checkpoint {path}: {message}")]
+pub struct AgentCheckpointError {
+    pub path: String,
+    pub message: String,
+}
+
+impl Agent {
+    /// A fresh agent: burn's generator seeded with `seed`, both networks equal.
+    pub fn new(config: &DqnConfig, d_in: usize, normaliser: Normaliser, seed: u64) -> Self {
+        let plain = Device::flex();
+        let device = plain.clone().autodiff();
+        let online = QNetwork::seeded(d_in, &config.hidden_layers, &device, seed);
+        let target = online.valid();
+        Self {
+            plain,
+            device,
+            online,
+            target,
+            optimizer: AdamConfig::new().init(),
+            normaliser,
+            learning_rate: config.learning_rate,
+            loss: config.loss,
+            huber_delta: config.huber_delta,
+            double_dqn: config.double_dqn,
+            updates: 0,
+            scratch_states: Vec::new(),
+            scratch_next: Vec::new(),
+        }
+    }
+
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    pub fn normaliser(&self) -> &Normaliser {
+        &self.normaliser
+    }
+
+    /// Replaces the input normalisation (set once, after warm-up, before the first update).
+    pub fn set_normaliser(&mut self, normaliser: Normaliser) {
+        self.normaliser = normaliser;
+    }
+
+    /// C: the target network becomes a copy of the online one.
+    pub fn sync_target(&mut self) {
+        self.target = self.online.valid();
+    }
+
+    /// The online network as policy-core's f32 network (what acting and the files use).
+    pub fn export(&self, stack_len: usize) -> FloatNetwork {
+        self.online.export(&self.normaliser, stack_len)
+    }
+
+    /// The target network, exported the same way (for tests of the sync).
+    pub fn export_target(&self, stack_len: usize) -> FloatNetwork {
+        self.target.export(&self.normaliser, stack_len)
+    }
+
+    /// Q-values of raw (un-normalised) inputs `[n, d_in]` through burn's online network.
+    pub fn q_values(&self, raw_inputs: &[f32]) -> Vec<f32> {
+        let mut x = Vec::with_capacity(raw_inputs.len());
+        self.normaliser.apply(raw_inputs, &mut x);
+        let n = raw_inputs.len() / self.online.d_in();
+        tensor_values(self.online.valid().forward(self.tensor(x, n, &self.plain)))
+    }
+
+    fn tensor(&self, values: Vec<f32>, rows: usize, device: &Device) -> Tensor<2> {
+        let cols = values.len() / rows;
+        Tensor::from_data(TensorData::new(values, [rows, cols]), device)
+    }
+
+    /// One gradient step on `batch`; returns the loss before the step.
+    pub fn update(&mut self, batch: &Batch) -> f32 {
+        let b = batch.size;
+        self.scratch_states.clear();
+        self.scratch_next.clear();
+        self.normaliser.apply(&batch.states, &mut self.scratch_states);
+        self.normaliser.apply(&batch.next_states, &mut self.scratch_next);
+
+        let next = self.tensor(self.scratch_next.clone(), b, &self.plain);
+        let next_q_target = tensor_values(self.target.forward(next.clone()));
+        let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(next)));
+        let targets = td_targets(&batch.rewards, &batch.discounts, &next_q_target, next_q_online.as_deref());
+
+        let states = self.tensor(self.scratch_states.clone(), b, &self.device);
+        let actions: Vec<i64> = batch.actions.iter().map(|&a| a as i64).collect();
+        let actions = Tensor::<2, Int>::from_data(TensorData::new(actions, [b, 1]), &self.device);
+        let q_taken = self.online.forward(states).gather(1, actions);
+        let targets = self.tensor(targets, b, &self.device);
+        let loss = match self.loss {
+            LossKind::Mse => (q_taken - targets).square().mean(),
+            LossKind::Huber => HuberLossConfig::new(self.huber_delta).init().forward(q_taken, targets, burn::nn::loss::Reduction::Mean),
+        };
+        let loss_value = tensor_values(loss.clone())[0];
+        let grads = GradientsParams::from_grads(loss.backward(), &self.online);
+        self.online = self.optimizer.step(self.learning_rate, self.online.clone(), grads);
+        self.updates += 1;
+        loss_value
+    }
+
+    /// Writes both networks and Adam's moments into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<(), AgentCheckpointError> {
+        let err = |file: &str, e: &dyn std::fmt::Display| AgentCheckpointError { path: dir.join(file).display().to_string(), message: e.to_string() };
+        self.online.valid().save_file(dir.join(ONLINE_FILE)).map_err(|e| err(ONLINE_FILE, &e))?;
+        self.target.clone().save_file(dir.join(TARGET_FILE)).map_err(|e| err(TARGET_FILE, &e))?;
+        self.optimizer.save(dir.join(OPTIMIZER_FILE)).map_err(|e| err(OPTIMIZER_FILE, &e))?;
+        Ok(())
+    }
+
+    /// Restores what [`Agent::save`] wrote into an agent built with the same config.
+    pub fn load(&mut self, dir: &Path, updates: u64) -> Result<(), AgentCheckpointError> {
+        let err = |file: &str, e: &dyn std::fmt::Display| AgentCheckpointError { path: dir.join(file).display().to_string(), message: e.to_string() };
+        let online = ModuleRecord::load(dir.join(ONLINE_FILE)).map_err(|e| err(ONLINE_FILE, &e))?;
+        let target = ModuleRecord::load(dir.join(TARGET_FILE)).map_err(|e| err(TARGET_FILE, &e))?;
+        self.online = self.online.clone().try_load_record(online).map_err(|e| err(ONLINE_FILE, &e))?;
+        self.target = self.target.clone().try_load_record(target).map_err(|e| err(TARGET_FILE, &e))?;
+        self.optimizer = AdamConfig::new().init().load(dir.join(OPTIMIZER_FILE)).map_err(|e| err(OPTIMIZER_FILE, &e))?;
+        self.updates = updates;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn td_target_uses_max_of_target_network_and_stops_at_terminal() {
+        let mut next_q = vec![0.0f32; 2 * N_ACTIONS];
+        next_q[3] = 5.0;
+        next_q[4] = 2.0;
+        next_q[N_ACTIONS + 1] = 7.0;
+        let t = td_targets(&[1.0, -100.0], &[0.98, 0.0], &next_q, None);
+        assert!((t[0] - (1.0 + 0.98 * 5.0)).abs() < 1e-6);
+        assert_eq!(t[1], -100.0);
+    }
+
+    #[test]
+    fn double_dqn_values_the_online_argmax_with_the_target_network() {
+        let mut next_q_target = vec![0.0f32; N_ACTIONS];
+        next_q_target[3] = 5.0;
+        next_q_target[4] = 2.0;
+        let mut next_q_online = vec![0.0f32; N_ACTIONS];
+        next_q_online[4] = 9.0;
+        let t = td_targets(&[1.0], &[0.5], &next_q_target, Some(&next_q_online));
+        assert!((t[0] - 2.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,216 @@
+//! DQN hyperparameters, loadable from TOML. The defaults are the paper's (Section IV, Table II)
+//! where it gives a value; the rest are this project's choices, named in `configs/dqn.toml`.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Loss between Q(s, a) and its TD target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LossKind {
+    /// The paper's mean squared error.
+    Mse,
+    /// Huber (smooth L1) with `huber_delta`: bounded gradients for the +-R_T jumps.
+    Huber,
+}
+
+/// Every knob of a training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DqnConfig {
+    /// Seeds the network initialisation, the exploration and the episode starts.
+    pub seed: u64,
+    /// Training episodes per network.
+    pub episodes: u64,
+    /// Hidden layer widths (the paper: 4 x 128, ReLU).
+    pub hidden_layers: Vec<usize>,
+    pub learning_rate: f64,
+    pub gamma: f32,
+    /// Exploration probability, decayed linearly from start to end over `epsilon_decay_episodes`
+    /// (0: constant `epsilon_start`, the paper's 0.1).
+    pub epsilon_start: f32,
+    pub epsilon_end: f32,
+    pub epsilon_decay_episodes: u64,
+    /// C: the target network copies the online network every C finished episodes.
+    pub target_sync_episodes: u64,
+    pub loss: LossKind,
+    pub huber_delta: f32,
+    /// Double DQN: the online network picks the next action, the target network values it.
+    pub double_dqn: bool,
+    /// n-step returns (1: the paper's one-step TD target).
+    pub n_step: usize,
+    /// Rewards are multiplied by this before learning (Q-values shrink by the same factor; the
+    /// greedy action does not change). 1 is the paper.
+    pub reward_scale: f32,
+    pub batch_size: usize,
+    pub replay_capacity: usize,
+    /// Environment steps with uniformly random actions before learning starts; their observations
+    /// also give the input normalisation (mean and standard deviation per observation field).
+    pub warmup_steps: u64,
+    /// Gradient updates per environment step once learning has started.
+    pub updates_per_step: u32,
+    /// K: the acting copy of the network (policy-core's f32 forward pass) is re-exported from
+    /// burn every K gradient updates.
+    pub policy_refresh_updates: u64,
+    /// Store every transition a second time seen in a mirror (y -> -y, actions left <-> right).
+    pub mirror_augment: bool,
+    /// Greedy evaluation during training, to keep the best network: every this many episodes
+    /// (0: never; the last network is exported).
+    pub select_every_episodes: u64,
+    /// Greedy episodes per segment in each of those evaluations.
+    pub select_starts_per_segment: u32,
+    /// A resumable checkpoint is written every this many episodes.
+    pub checkpoint_every_episodes: u64,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            episodes: 2000,
+            hidden_layers: vec![128; 4],
+            learning_rate: 0.001,
+            gamma: 0.98,
+            epsilon_start: 0.1,
+            epsilon_end: 0.1,
+            epsilon_decay_episodes: 0,
+            target_sync_episodes: 20,
+            loss: LossKind::Mse,
+            huber_delta: 1.0,
+            double_dqn: false,
+            n_step: 1,
+            reward_scale: 1.0,
+            batch_size: 64,
+            replay_capacity: 100_000,
+            warmup_steps: 2_000,
+            updates_per_step: 1,
+            policy_refresh_updates: 10,
+            mirror_augment: false,
+            select_every_episodes: 0,
+            select_starts_per_segment: 10,
+            checkpoint_every_episodes: 100,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read DQN config {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("DQN config {path} is not valid TOML for DqnConfig: {source}")]
+    Parse { path: String, source: toml::de::Error },
+    #[error("DQN config value {name} = {value} is out of range: {rule}")]
+    OutOfRange { name: &'static str, value: String, rule: &'static str },
+}
+
+impl DqnConfig {
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: shown.clone(), source })?;
+        let config: DqnConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse { path: shown, source })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let fail = |name: &'static str, value: &dyn std::fmt::Display, rule: &'static str| {
+            Err(ConfigError::OutOfRange { name, value: value.to_string(), rule })
+        };
+        if self.hidden_layers.is_empty() || self.hidden_layers.iter().any(|&w| w == 0 || w > policy_core_max_width()) {
+            return fail("hidden_layers", &format!("{:?}", self.hidden_layers), "needs 1 or more widths in 1..=256");
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return fail("learning_rate", &self.learning_rate, "must be a finite number > 0");
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return fail("gamma", &self.gamma, "must lie in [0, 1]");
+        }
+        for (name, value) in [("epsilon_start", self.epsilon_start), ("epsilon_end", self.epsilon_end)] {
+            if !(0.0..=1.0).contains(&value) {
+                return fail(name, &value, "must lie in [0, 1]");
+            }
+        }
+        if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
+            return fail("huber_delta", &self.huber_delta, "must be a finite number > 0");
+        }
+        if !(self.reward_scale.is_finite() && self.reward_scale > 0.0) {
+            return fail("reward_scale", &self.reward_scale, "must be a finite number > 0");
+        }
+        let positive = [
+            ("episodes", self.episodes),
+            ("target_sync_episodes", self.target_sync_episodes),
+            ("n_step", self.n_step as u64),
+            ("batch_size", self.batch_size as u64),
+            ("updates_per_step", self.updates_per_step as u64),
+            ("policy_refresh_updates", self.policy_refresh_updates),
+            ("checkpoint_every_episodes", self.checkpoint_every_episodes),
+            ("select_starts_per_segment", self.select_starts_per_segment as u64),
+        ];
+        for (name, value) in positive {
+            if value == 0 {
+                return fail(name, &value, "must be > 0");
+            }
+        }
+        if self.replay_capacity < self.batch_size {
+            return fail("replay_capacity", &self.replay_capacity, "must be at least batch_size");
+        }
+        if self.warmup_steps < self.batch_size as u64 {
+            return fail("warmup_steps", &self.warmup_steps, "must be at least batch_size (the first batch comes from it)");
+        }
+        Ok(())
+    }
+
+    /// Exploration probability during episode `episode` (0-based).
+    pub fn epsilon(&self, episode: u64) -> f32 {
+        if self.epsilon_decay_episodes == 0 {
+            return self.epsilon_start;
+        }
+        let t = (episode as f32 / self.epsilon_decay_episodes as f32).min(1.0);
+        self.epsilon_start + (self.epsilon_end - self.epsilon_start) * t
+    }
+}
+
+/// Widest layer policy-core's forward pass holds in its stack buffers.
+fn policy_core_max_width() -> usize {
+    policy_core::weights::MAX_WIDTH
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_papers_and_valid() {
+        let c = DqnConfig::default();
+        c.validate().unwrap();
+        assert_eq!((c.gamma, c.learning_rate, c.target_sync_episodes), (0.98, 0.001, 20));
+        assert_eq!((c.epsilon(0), c.epsilon(10_000)), (0.1, 0.1));
+        assert_eq!(c.hidden_layers, vec![128; 4]);
+        assert_eq!(c.loss, LossKind::Mse);
+    }
+
+    #[test]
+    fn shipped_config_file_spells_out_the_defaults() {
+        let file: DqnConfig = toml::from_str(include_str!("../../configs/dqn.toml")).unwrap();
+        assert_eq!(file, DqnConfig::default());
+    }
+
+    #[test]
+    fn epsilon_schedule_is_linear_then_flat() {
+        let c = DqnConfig { epsilon_start: 1.0, epsilon_end: 0.1, epsilon_decay_episodes: 10, ..DqnConfig::default() };
+        assert_eq!(c.epsilon(0), 1.0);
+        assert!((c.epsilon(5) - 0.55).abs() < 1e-6);
+        assert!((c.epsilon(50) - 0.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let err = toml::from_str::<DqnConfig>("gama = 0.9").unwrap_err();
+        assert!(err.to_string().contains("gama"), "{err}");
+        let c = DqnConfig { gamma: 1.5, ..DqnConfig::default() };
+        assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "gamma", .. })));
+        let c = DqnConfig { batch_size: 0, ..DqnConfig::default() };
+        assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "batch_size", .. })));
+    }
+}

@@ -1,0 +1,21 @@
+//! Deep Q-Network training in burn (the paper's Section III-D), exported to policy-core files.
+//!
+//! burn trains; policy-core acts. During collection the current online weights are exported to
+//! policy-core's f32 format every K updates and episodes are driven through its forward pass
+//! and its `StateStack`, so training and deployment run the same code.
+
+pub mod agent;
+pub mod bench;
+pub mod config;
+pub mod export;
+pub mod metrics;
+pub mod network;
+pub mod normalise;
+pub mod replay;
+pub mod trainer;
+
+pub use agent::{Agent, td_targets};
+pub use config::{DqnConfig, LossKind};
+pub use network::QNetwork;
+pub use normalise::{Normaliser, mirror_network};
+pub use trainer::{TrainOutcome, TrainSpec, Trainer};

@@ -1,0 +1,107 @@
+//! Input normalisation (stored in the weights file) and the left-right mirror.
+
+use policy_core::{Action, FloatNetwork, OBS_LEN};
+use serde::{Deserialize, Serialize};
+
+/// Observation fields that change sign in a mirror through the robot's x-z plane:
+/// y, vy, roll, yaw, roll rate, yaw rate and p (see `Observation::to_array` for the order).
+pub const MIRRORED_FIELDS: [usize; 7] = [1, 4, 6, 8, 9, 11, 12];
+
+/// Smallest standard deviation used as a scale: a field that hardly moves during warm-up (the
+/// start height, say) must not be blown up to huge inputs later.
+pub const MIN_STD: f32 = 1e-3;
+
+/// normalised = (raw - offset) * scale, one pair per network input (stack slots share the
+/// per-field values).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normaliser {
+    pub offset: Vec<f32>,
+    pub scale: Vec<f32>,
+}
+
+impl Normaliser {
+    /// The identity for `d_in` inputs.
+    pub fn identity(d_in: usize) -> Self {
+        Self { offset: vec![0.0; d_in], scale: vec![1.0; d_in] }
+    }
+
+    /// Mean and 1 / standard deviation of every observation field over `frames` (13-value
+    /// observations), repeated for each of the `stack_len` slots.
+    pub fn from_frames<'a>(frames: impl Iterator<Item = &'a [f32]>, stack_len: usize) -> Self {
+        let (mut n, mut sum, mut sum_sq) = (0u64, [0.0f64; OBS_LEN], [0.0f64; OBS_LEN]);
+        for frame in frames {
+            n += 1;
+            for (k, &v) in frame.iter().enumerate() {
+                sum[k] += v as f64;
+                sum_sq[k] += v as f64 * v as f64;
+            }
+        }
+        let n = n.max(1) as f64;
+        let mean: [f32; OBS_LEN] = core::array::from_fn(|k| (sum[k] / n) as f32);
+        let scale: [f32; OBS_LEN] = core::array::from_fn(|k| {
+            let var = (sum_sq[k] / n - (sum[k] / n).powi(2)).max(0.0);
+            1.0 / (var.sqrt() as f32).max(MIN_STD)
+        });
+        Self { offset: mean.repeat(stack_len), scale: scale.repeat(stack_len) }
+    }
+
+    /// Appends the normalised values of `raw`, one or more inputs back to back, to `out`.
+    pub fn apply(&self, raw: &[f32], out: &mut Vec<f32>) {
+        for input in raw.chunks(self.offset.len()) {
+            out.extend(input.iter().zip(self.offset.iter().zip(&self.scale)).map(|(&v, (&o, &s))| (v - o) * s));
+        }
+    }
+}
+
+/// A state stack seen in the mirror, in place.
+pub fn mirror_stack(stack: &mut [f32]) {
+    for frame in stack.chunks_exact_mut(OBS_LEN) {
+        for &k in &MIRRORED_FIELDS {
+            frame[k] = -frame[k];
+        }
+    }
+}
+
+/// The network that acts in the mirror world: fed a raw observation, it mirrors it (folded into
+/// the input normalisation: offset and scale change sign) and answers with the mirrored actions
+/// (the output rows permuted). A D2 network becomes a D4 network with no change to the runtime.
+pub fn mirror_network(network: &FloatNetwork) -> FloatNetwork {
+    let mut mirrored = network.clone();
+    for (i, (offset, scale)) in mirrored.input_offset.iter_mut().zip(mirrored.input_scale.iter_mut()).enumerate() {
+        if MIRRORED_FIELDS.contains(&(i % OBS_LEN)) {
+            *offset = -*offset;
+            *scale = -*scale;
+        }
+    }
+    if let (Some(out), Some(original)) = (mirrored.layers.last_mut(), network.layers.last()) {
+        for action in Action::ALL {
+            let (j, source) = (action.index(), action.mirrored().index());
+            let d_in = out.d_in;
+            out.weights[j * d_in..(j + 1) * d_in].copy_from_slice(&original.weights[source * d_in..(source + 1) * d_in]);
+            out.bias[j] = original.bias[source];
+        }
+    }
+    mirrored
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_give_zero_mean_unit_spread() {
+        let frames: Vec<[f32; OBS_LEN]> = (0..100).map(|t| core::array::from_fn(|k| (t % 2) as f32 * 2.0 + k as f32)).collect();
+        let norm = Normaliser::from_frames(frames.iter().map(|f| f.as_slice()), 2);
+        assert_eq!(norm.offset.len(), 2 * OBS_LEN);
+        let mut out = Vec::new();
+        norm.apply(&[frames[0], frames[1]].concat(), &mut out);
+        assert!(out.iter().all(|v| (v.abs() - 1.0).abs() < 1e-5), "{out:?}");
+    }
+
+    #[test]
+    fn constant_field_gets_the_floor_scale() {
+        let frames = [[0.5f32; OBS_LEN]; 10];
+        let norm = Normaliser::from_frames(frames.iter().map(|f| f.as_slice()), 1);
+        assert!(norm.scale.iter().all(|&s| s == 1.0 / MIN_STD));
+    }
+}

@@ -1,0 +1,117 @@
+//! Trained policies as [`Controller`]s: what `eval --policy`, `replay --policy` and training's own
+//! greedy evaluations run. Decisions go through policy-core's deployed `Policy` (state stack and
+//! forward pass), exactly as on the robot.
+
+use std::path::{Path, PathBuf};
+
+use policy_core::{Action, Network, Observation, Policy, Precision, STACK_LEN, WeightsError};
+
+use crate::env::Segment;
+use crate::eval::Controller;
+
+/// The shipped all-segment policy (f32): the default of `eval`, `replay` and the demos.
+pub const DEFAULT_POLICY_F32: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default.postcard");
+/// Its int8 twin (`--int8`).
+pub const DEFAULT_POLICY_INT8: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default-int8.postcard");
+
+/// The shipped policy file for the requested precision.
+pub fn default_policy_path(int8: bool) -> PathBuf {
+    PathBuf::from(if int8 { DEFAULT_POLICY_INT8 } else { DEFAULT_POLICY_F32 })
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainedPolicyError {
+    #[error("cannot read policy file {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("policy file {path} is not a valid weights file: {source}")]
+    Invalid { path: String, source: WeightsError },
+}
+
+/// A validated weights file (f32 or int8), loaded once per process.
+#[derive(Debug, Clone)]
+pub struct PolicyFile {
+    network: Network<'static>,
+    path: PathBuf,
+}
+
+impl PolicyFile {
+    /// Reads and validates `path` (weights and the stack length the policy needs). The bytes
+    /// are kept until the process exits (one file per command), which gives the borrowing
+    /// `Network` its `'static` lifetime so controllers for parallel episodes can share it.
+    pub fn load(path: &Path) -> Result<Self, TrainedPolicyError> {
+        let shown = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| TrainedPolicyError::Read { path: shown.clone(), source })?;
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        let invalid = |source| TrainedPolicyError::Invalid { path: shown.clone(), source };
+        let network = Network::from_bytes(bytes).map_err(invalid)?;
+        Policy::<STACK_LEN>::new(network.clone()).map_err(invalid)?;
+        Ok(Self { network, path: path.to_path_buf() })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn precision(&self) -> Precision {
+        self.network.precision()
+    }
+
+    pub fn network(&self) -> &Network<'static> {
+        &self.network
+    }
+
+    /// A fresh controller (empty state stack) over this file's network.
+    pub fn controller(&self) -> TrainedController<'static> {
+        // `load` built a Policy from this network already, so this cannot fail.
+        TrainedController::new(self.network.clone()).expect("stack length checked in PolicyFile::load")
+    }
+
+    /// What `eval::run_episodes` takes: a fresh controller per episode.
+    pub fn controller_factory(self) -> impl Fn(Segment, u64) -> Box<dyn Controller> + Sync {
+        move |_, _| Box::new(self.controller())
+    }
+}
+
+/// policy-core's `Policy` as a [`Controller`]; optionally records the network inputs it acted on
+/// (int8 calibration, action-agreement checks).
+pub struct TrainedController<'a> {
+    policy: Policy<'a, STACK_LEN>,
+    visited: Option<Vec<Vec<f32>>>,
+}
+
+impl<'a> TrainedController<'a> {
+    /// Fails if the network does not take a stack of `STACK_LEN` observations.
+    pub fn new(network: Network<'a>) -> Result<Self, WeightsError> {
+        Ok(Self { policy: Policy::new(network)?, visited: None })
+    }
+
+    /// Keeps a copy of every network input from now on.
+    pub fn recording(mut self) -> Self {
+        self.visited = Some(Vec::new());
+        self
+    }
+
+    /// The inputs recorded so far (empty unless recording).
+    pub fn take_visited(&mut self) -> Vec<Vec<f32>> {
+        self.visited.as_mut().map(std::mem::take).unwrap_or_default()
+    }
+
+    /// Observations the policy refused (non-finite), answered with Stop.
+    pub fn rejected_observations(&self) -> u32 {
+        self.policy.rejected_observations()
+    }
+}
+
+impl Controller for TrainedController<'_> {
+    fn reset(&mut self) {
+        self.policy.reset();
+    }
+
+    fn act(&mut self, observation: &Observation) -> Action {
+        let action = self.policy.act(observation);
+        if let Some(visited) = &mut self.visited {
+            visited.push(self.policy.stack().input().to_vec());
+        }
+        action
+    }
+}
