@@ -8,6 +8,7 @@ use can_bridge::config::Config;
 use can_bridge::monitor::Monitor;
 use can_bridge::{ProtocolKind, report};
 use clap::{Parser, Subcommand, ValueEnum};
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -145,19 +146,30 @@ fn monitor(
     let mut monitor = Monitor::new(protocol, config.as_ref().map(|c| (c.bus(), c.heartbeat_timeout())));
     let started = Instant::now();
     let deadline = seconds.map(|s| started + Duration::from_secs_f64(s.max(0.0)));
-    println!("monitoring {iface} as {}", protocol.name());
+    let mut out = std::io::stdout().lock();
+    // A closed pipe (`| head`) ends the monitor quietly.
+    let print = |out: &mut std::io::StdoutLock, line: &str| match writeln!(out, "{line}") {
+        Err(error) if error.kind() == std::io::ErrorKind::BrokenPipe => Ok(false),
+        other => other.map(|()| true),
+    };
+    print(&mut out, &format!("monitoring {iface} as {}", protocol.name()))?;
     while !stop.load(Ordering::Relaxed)
         && count.is_none_or(|n| monitor.frames < n)
         && deadline.is_none_or(|at| Instant::now() < at)
     {
-        if let Some(received) = bus.recv(Duration::from_millis(50))? {
-            println!("{}", monitor.frame_line(&received, Instant::now()));
+        if let Some(received) = bus.recv(Duration::from_millis(50))?
+            && !print(&mut out, &monitor.frame_line(&received, Instant::now()))?
+        {
+            return Ok(ExitCode::SUCCESS);
         }
         for line in monitor.heartbeat_lines(Instant::now()) {
-            println!("{line}");
+            if !print(&mut out, &line)? {
+                return Ok(ExitCode::SUCCESS);
+            }
         }
+        out.flush()?;
     }
-    println!("{}", monitor.summary());
+    print(&mut out, &monitor.summary())?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -383,11 +383,11 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
     for node in nodes {
         let last = frames
             .iter()
-            .filter_map(|(_, f)| match odrive::Message::decode(f) {
+            .rev()
+            .find_map(|(_, f)| match odrive::Message::decode(f) {
                 Ok(odrive::Message::SetInputVel { node_id, vel_rev_s, .. }) if node_id == node => Some(vel_rev_s),
                 _ => None,
-            })
-            .last();
+            });
         assert_eq!(last, Some(0.0), "node {node}");
     }
     report::update("odrive", json!({"frames_checked": frames.len(), "peer_events": events.len()})).unwrap();
