@@ -73,7 +73,7 @@ impl<S: Read + Write> LinkClient<S> {
             }
             if let Some(frame) = self.reader.push(byte[0]) {
                 return frame
-                    .and_then(|f| link::decode::<Reply>(f))
+                    .and_then(link::decode::<Reply>)
                     .map_err(ClientError::BadReply);
             }
         }

@@ -254,7 +254,7 @@ pub fn synthetic_observations(
             }
             let mut raw: [f32; OBS_LEN] = core::array::from_fn(|f| {
                 let (offset, scale) = network.normalisation(newest + f);
-                let spike = if rng.next_u64() % 50 == 0 { 6.0 } else { 1.0 };
+                let spike = if rng.next_u64().is_multiple_of(50) { 6.0 } else { 1.0 };
                 offset + z[f] * spike / scale
             });
             if step == nan_step && step > 0 {

@@ -141,8 +141,8 @@ pub fn run_selftest(elf: &Path, timeout: Duration) -> Result<SelfTest, QemuError
     }
     let summary = output
         .lines()
-        .filter_map(|l| l.strip_prefix("SELFTEST ").filter(|s| s.contains('=')))
-        .last()
+        .rev()
+        .find_map(|l| l.strip_prefix("SELFTEST ").filter(|s| s.contains('=')))
         .map(|l| {
             l.split_whitespace()
                 .filter_map(|kv| kv.split_once('='))

@@ -99,9 +99,11 @@ fn macs(precision: Precision) -> u64 {
     Network::from_bytes(&weights.bytes).unwrap().macs() as u64
 }
 
-/// Frames that must each be refused with the given error (checked by kind only where the exact
-/// value depends on the bytes).
-fn bad_frames(valid: &[u8]) -> Vec<(&'static str, Vec<u8>, fn(&FrameError) -> bool)> {
+/// A frame that must be refused, and the errors that may name why (only the kind where the
+/// exact value depends on the bytes).
+type BadFrame = (&'static str, Vec<u8>, fn(&FrameError) -> bool);
+
+fn bad_frames(valid: &[u8]) -> Vec<BadFrame> {
     let body = &valid[..valid.len() - 1];
     let mut corrupted = body.to_vec();
     corrupted[body.len() / 2] ^= 0x10;
@@ -113,7 +115,7 @@ fn bad_frames(valid: &[u8]) -> Vec<(&'static str, Vec<u8>, fn(&FrameError) -> bo
     let mut raw = vec![9u8];
     raw.extend_from_slice(&crc32(&raw).to_le_bytes());
     let n = cobs_encode(&raw, &mut unknown_message);
-    let cases: Vec<(&'static str, Vec<u8>, fn(&FrameError) -> bool)> = vec![
+    let cases: Vec<BadFrame> = vec![
         ("oversized", vec![0x41; link::MAX_ENCODED_LEN * 4], |e| {
             *e == FrameError::Oversized
         }),

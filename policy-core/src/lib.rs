@@ -11,6 +11,7 @@ extern crate alloc;
 pub mod action;
 #[cfg(feature = "alloc")]
 pub mod encode;
+pub mod f32_kernel;
 pub mod golden;
 pub mod int8_kernel;
 pub mod link;

@@ -189,7 +189,7 @@ impl<'a, const M: usize> Responder<'a, M> {
 
     /// The reply to one frame as [`FrameReader::push`] returned it.
     pub fn respond(&mut self, frame: Result<&mut [u8], FrameError>) -> Reply {
-        match frame.and_then(|f| decode::<Request>(f)) {
+        match frame.and_then(decode::<Request>) {
             Ok(request) => {
                 self.status.good_frames = self.status.good_frames.saturating_add(1);
                 match request {
@@ -231,7 +231,7 @@ mod tests {
         let mut n = 0;
         for &b in bytes {
             if let Some(frame) = reader.push(b) {
-                out[n] = Some(frame.and_then(|f| decode::<Request>(f)));
+                out[n] = Some(frame.and_then(decode::<Request>));
                 n += 1;
             }
         }

@@ -234,8 +234,9 @@ impl<'a> Network<'a> {
         }
         let mut q = [0i32; N_ACTIONS];
         let last = self.layers.len() - 1;
+        // Overwritten by every layer: zeroed once.
+        let mut products = [0i32; MAX_WIDTH];
         for (l, layer) in self.layers.iter().enumerate() {
-            let mut products = [0i32; MAX_WIDTH];
             crate::int8_kernel::matvec(layer.weights, &a[..layer.d_in], &mut products[..layer.d_out]);
             for j in 0..layer.d_out {
                 let acc = i32_at(layer.bias, j).wrapping_add(products[j]);
@@ -265,37 +266,9 @@ fn check_f32_blob(blob: &[u8], count: usize, layer: Option<usize>, field: Field)
     }
 }
 
-/// Sixteen independent partial sums: the compiler vectorises them, and the summation order (hence
-/// the result, bit for bit) is the same on every target.
+/// The f32 dot product of one output row (see `f32_kernel` for the summation order).
 fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
-    const LANES: usize = 16;
-    let mut acc = [0.0f32; LANES];
-    let chunks = x.len() / LANES;
-    for c in 0..chunks {
-        // Fixed-size arrays: the loop body has no bounds checks and becomes vector loads.
-        let (Ok(w), Ok(x)) =
-            (<&[u8; 4 * LANES]>::try_from(&row[c * 4 * LANES..(c + 1) * 4 * LANES]), <&[f32; LANES]>::try_from(&x[c * LANES..(c + 1) * LANES]))
-        else {
-            continue;
-        };
-        let w: [f32; LANES] = core::array::from_fn(|k| f32::from_le_bytes([w[4 * k], w[4 * k + 1], w[4 * k + 2], w[4 * k + 3]]));
-        for k in 0..LANES {
-            acc[k] += w[k] * x[k];
-        }
-    }
-    let mut tail = 0.0;
-    for i in chunks * LANES..x.len() {
-        tail += f32_at(row, i) * x[i];
-    }
-    // A fixed pairwise tree, the same on every target.
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for k in 0..width {
-            acc[k] += acc[k + width];
-        }
-    }
-    acc[0] + tail
+    crate::f32_kernel::dot(row, x)
 }
 
 /// Largest hidden activation code: ReLU outputs use the full unsigned 8-bit range.

@@ -32,6 +32,8 @@ fn main() -> ! {
     let mut counter = InstructionCounter::calibrate(board.timer);
     #[cfg(target_feature = "dsp")]
     check_dsp_kernel();
+    #[cfg(target_feature = "fpregs")]
+    check_fpu_kernel();
     // The stack figure is for the policy, not for the checks above.
     repaint_stack();
 
@@ -51,7 +53,9 @@ fn main() -> ! {
             max = max.max(instructions);
         }
         let q = policy.network().q_values(policy.stack().input()).unwrap_or([f32::NAN; N_ACTIONS]);
-        let q_equal = q.iter().zip(&step.q_values).all(|(a, b)| a.to_bits() == b.to_bits());
+        // Bit for bit, except that any NaN equals any NaN: IEEE 754 leaves a generated NaN's sign
+        // and payload open (x86 makes 0xFFC00000, ARM 0x7FC00000); the argmax skips NaN alike.
+        let q_equal = q.iter().zip(&step.q_values).all(|(a, b)| a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()));
         if action != step.action || !q_equal {
             if mismatches + q_mismatches < PRINTED_MISMATCHES {
                 hprintln!("step {}: firmware {:?} q {:?}", steps, action, q);
@@ -133,6 +137,48 @@ fn check_dsp_kernel() {
     hprintln!("SMLAD kernel vs portable kernel: {} cases, {} differ", cases, differences);
     if differences > 0 {
         fail(&"the SMLAD kernel differs from the portable kernel");
+    }
+}
+
+/// The VLDM/VMLA kernel against the portable one: aligned and unaligned rows, lengths with and
+/// without a tail, values from subnormal to large.
+#[cfg(target_feature = "fpregs")]
+#[inline(never)] // as for check_dsp_kernel
+fn check_fpu_kernel() {
+    use policy_core::f32_kernel::{dot_portable, fpu};
+    const LENGTHS: [usize; 7] = [130, 128, 16, 17, 33, 5, 0];
+    let mut seed = 0x9E37_79B9u32;
+    let mut next = move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 17;
+        seed ^= seed << 5;
+        seed
+    };
+    let mut value = move || {
+        let v = next();
+        let magnitude = [1e-40f32, 1e-3, 1.0, 3e4][(v >> 30) as usize];
+        (((v & 0xFFFF) as f32 / 32768.0) - 1.0) * magnitude
+    };
+    let mut bytes = [0u8; 4 * 130 + 3];
+    let mut x = [0f32; 130];
+    let (mut cases, mut differences) = (0u32, 0u32);
+    for len in LENGTHS {
+        for offset in 0..4 {
+            for v in &mut x[..len] {
+                *v = value();
+            }
+            for i in 0..len {
+                bytes[offset + 4 * i..offset + 4 * i + 4].copy_from_slice(&value().to_le_bytes());
+            }
+            let row = &bytes[offset..offset + 4 * len];
+            let (fast, portable) = (fpu::dot(row, &x[..len]), dot_portable(row, &x[..len]));
+            cases += 1;
+            differences += (fast.to_bits() != portable.to_bits()) as u32;
+        }
+    }
+    hprintln!("VMLA kernel vs portable kernel: {} cases, {} differ", cases, differences);
+    if differences > 0 {
+        fail(&"the VMLA kernel differs from the portable kernel");
     }
 }
 
