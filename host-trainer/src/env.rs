@@ -1,0 +1,393 @@
+//! The paper's episode as a Gymnasium-style environment: `reset(seed, start)` and
+//! `step(action) -> StepResult { observation, reward, done, info }`.
+
+use std::fmt;
+use std::str::FromStr;
+
+use policy_core::nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use policy_core::{Action, Observation};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rapier3d::math::Vector;
+use serde::Serialize;
+
+use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::world::SimError;
+use crate::sim::{RobotState, SimWorld, SpherePlacement};
+
+/// The paper's ranges of the sphere's lateral entry point p, in fractions of W.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub enum Segment {
+    D1,
+    D2,
+    D3,
+    D4,
+    D5,
+}
+
+impl Segment {
+    pub const ALL: [Segment; 5] = [Segment::D1, Segment::D2, Segment::D3, Segment::D4, Segment::D5];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Segment::D1 => "D1",
+            Segment::D2 => "D2",
+            Segment::D3 => "D3",
+            Segment::D4 => "D4",
+            Segment::D5 => "D5",
+        }
+    }
+
+    /// The range [low, high] of p in metres for a belly of width `belly_width_m` (W).
+    pub fn range_m(self, belly_width_m: f32) -> (f32, f32) {
+        let (lo, hi) = match self {
+            Segment::D1 => (0.3, 0.5),
+            Segment::D2 => (0.1, 0.3),
+            Segment::D3 => (-0.1, 0.1),
+            Segment::D4 => (-0.3, -0.1),
+            Segment::D5 => (-0.5, -0.3),
+        };
+        (lo * belly_width_m, hi * belly_width_m)
+    }
+}
+
+impl fmt::Display for Segment {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown segment {0:?}: expected one of D1, D2, D3, D4, D5")]
+pub struct ParseSegmentError(pub String);
+
+impl FromStr for Segment {
+    type Err = ParseSegmentError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Segment::ALL.into_iter().find(|seg| seg.name().eq_ignore_ascii_case(s.trim())).ok_or_else(|| ParseSegmentError(s.to_string()))
+    }
+}
+
+/// Where the sphere starts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Start {
+    /// p drawn uniformly from the segment with the reset's seed.
+    Segment(Segment),
+    /// p given in metres (the seed is then unused: the physics itself is deterministic).
+    EntryP(f32),
+}
+
+/// Why an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+pub enum EndReason {
+    /// x >= goal line.
+    ReachedGoal,
+    /// x < task.min_x_m.
+    BackedOff,
+    /// |y| > task.max_abs_y_m.
+    LeftCorridor,
+    /// |yaw| > task.max_abs_yaw_rad.
+    YawLimit,
+    /// task.max_steps control steps without any of the above.
+    StepLimit,
+    /// The physics produced a non-finite state (never expected; ends the episode safely).
+    NonFinite,
+}
+
+/// Robot pose and velocities as replay and evaluation need them (world frame unless noted).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RobotPose {
+    pub position_m: [f32; 3],
+    pub roll_rad: f32,
+    pub pitch_rad: f32,
+    pub yaw_rad: f32,
+    pub linvel_m_s: [f32; 3],
+    pub angvel_rad_s: [f32; 3],
+}
+
+/// What the environment tells besides the observation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Info {
+    /// Control steps taken in this episode (1 after the first step).
+    pub step: u32,
+    pub time_s: f32,
+    /// `Some` once the episode is over.
+    pub end: Option<EndReason>,
+    /// The sphere's centre is outside the robot's footprint and left it last through the rear
+    /// edge: the robot went over it. Going round it, or not having passed it, is `false`.
+    pub went_over: bool,
+    pub sphere_position_m: [f32; 3],
+    pub robot: RobotPose,
+    /// Sprocket speeds after the motor lag, (right, left).
+    pub drive_rad_s: [f32; 2],
+}
+
+impl Info {
+    pub fn reached_goal(&self) -> bool {
+        self.end == Some(EndReason::ReachedGoal)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepResult {
+    pub observation: Observation,
+    pub reward: f32,
+    pub done: bool,
+    pub info: Info,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Sim(#[from] SimError),
+}
+
+/// Edge of the robot's footprint, in the robot frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Edge {
+    Front,
+    Rear,
+    Left,
+    Right,
+}
+
+/// Follows the sphere's centre in and out of the robot's footprint (track length by full width).
+#[derive(Debug, Clone, Copy)]
+struct FootprintTracker {
+    half_length_m: f32,
+    half_width_m: f32,
+    inside: bool,
+    last_exit: Option<Edge>,
+}
+
+impl FootprintTracker {
+    fn new(half_length_m: f32, half_width_m: f32, sphere_in_robot_m: Vector) -> Self {
+        let mut t = Self { half_length_m, half_width_m, inside: false, last_exit: None };
+        t.inside = t.contains(sphere_in_robot_m);
+        t
+    }
+
+    fn contains(&self, p: Vector) -> bool {
+        p.x.abs() <= self.half_length_m && p.y.abs() <= self.half_width_m
+    }
+
+    fn update(&mut self, p: Vector) {
+        let inside = self.contains(p);
+        if self.inside && !inside {
+            // Crossed where it is farthest out: at a corner the larger excess names the edge.
+            let excess = [
+                (Edge::Front, p.x - self.half_length_m),
+                (Edge::Rear, -p.x - self.half_length_m),
+                (Edge::Left, p.y - self.half_width_m),
+                (Edge::Right, -p.y - self.half_width_m),
+            ];
+            self.last_exit = excess.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)).map(|e| e.0);
+        }
+        self.inside = inside;
+    }
+
+    fn went_over(&self) -> bool {
+        !self.inside && self.last_exit == Some(Edge::Rear)
+    }
+}
+
+pub struct Env {
+    scenario: Scenario,
+    world: SimWorld,
+    entry_p_m: f32,
+    steps: u32,
+    footprint: FootprintTracker,
+    end: Option<EndReason>,
+}
+
+impl Env {
+    /// Validates the scenario and checks the sphere can be placed over the whole belly width.
+    pub fn new(scenario: Scenario) -> Result<Env, EnvError> {
+        scenario.validate()?;
+        let half_w = scenario.robot.belly_width_m / 2.0;
+        for p in [-half_w, half_w] {
+            SimWorld::new(&scenario, SpherePlacement::Resting { entry_p_m: p })?;
+        }
+        let world = SimWorld::new(&scenario, SpherePlacement::Resting { entry_p_m: 0.0 })?;
+        let footprint = footprint_of(&scenario, &world);
+        Ok(Env { scenario, world, entry_p_m: 0.0, steps: 0, footprint, end: None })
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// Starts an episode. The same seed and start give the same episode, bit for bit. A given p
+    /// is clamped to the belly width [-W/2, W/2] (a non-finite one becomes 0).
+    pub fn reset(&mut self, seed: u64, start: Start) -> Observation {
+        self.entry_p_m = match start {
+            Start::Segment(segment) => {
+                let (lo, hi) = segment.range_m(self.scenario.robot.belly_width_m);
+                ChaCha8Rng::seed_from_u64(seed).random_range(lo..=hi)
+            }
+            Start::EntryP(p) => p,
+        };
+        // Placement was checked over the whole belly width in `new`, so a p within it cannot fail.
+        let half_w = self.scenario.robot.belly_width_m / 2.0;
+        self.entry_p_m = if self.entry_p_m.is_finite() { self.entry_p_m.clamp(-half_w, half_w) } else { 0.0 };
+        self.world = SimWorld::new(&self.scenario, SpherePlacement::Resting { entry_p_m: self.entry_p_m }).expect("placement checked over the belly width in Env::new");
+        self.steps = 0;
+        self.end = None;
+        self.footprint = footprint_of(&self.scenario, &self.world);
+        self.observation()
+    }
+
+    /// One control step (task.control_step_s) with the action's track command. Stepping an
+    /// episode that has ended changes nothing and returns its final state again with reward 0.
+    pub fn step(&mut self, action: Action) -> StepResult {
+        if self.end.is_some() {
+            return StepResult { observation: self.observation(), reward: 0.0, done: true, info: self.info() };
+        }
+        let command = action.track_command();
+        for _ in 0..self.scenario.substeps() {
+            self.world.step(command);
+            let robot = self.world.robot_state();
+            self.footprint.update(robot.to_robot_frame(self.world.sphere_position_m()));
+        }
+        self.steps += 1;
+        let observation = self.observation();
+        self.end = self.end_reason(&observation);
+        let reward = self.reward(&observation);
+        StepResult { observation, reward, done: self.end.is_some(), info: self.info() }
+    }
+
+    pub fn observation(&self) -> Observation {
+        let s = self.world.robot_state();
+        let q = s.rotation;
+        Observation::from_body_state(
+            to_na(s.position_m),
+            UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)),
+            to_na(s.linvel_m_s),
+            to_na(s.angvel_rad_s),
+            self.entry_p_m,
+        )
+    }
+
+    pub fn info(&self) -> Info {
+        let s = self.world.robot_state();
+        let (roll_rad, pitch_rad, yaw_rad) = s.roll_pitch_yaw_rad();
+        let drive = self.world.drive();
+        Info {
+            step: self.steps,
+            time_s: self.world.time_s(),
+            end: self.end,
+            went_over: self.footprint.went_over(),
+            sphere_position_m: self.world.sphere_position_m().to_array(),
+            robot: RobotPose {
+                position_m: s.position_m.to_array(),
+                roll_rad,
+                pitch_rad,
+                yaw_rad,
+                linvel_m_s: s.linvel_m_s.to_array(),
+                angvel_rad_s: s.angvel_rad_s.to_array(),
+            },
+            drive_rad_s: [drive.right_rad_s, drive.left_rad_s],
+        }
+    }
+
+    /// p of the current episode.
+    pub fn entry_p_m(&self) -> f32 {
+        self.entry_p_m
+    }
+
+    /// The physics world, for measurements the observation does not carry.
+    pub fn world(&self) -> &SimWorld {
+        &self.world
+    }
+
+    pub fn robot_state(&self) -> RobotState {
+        self.world.robot_state()
+    }
+
+    pub fn sphere_position_m(&self) -> [f32; 3] {
+        self.world.sphere_position_m().to_array()
+    }
+
+    fn end_reason(&self, o: &Observation) -> Option<EndReason> {
+        let t = &self.scenario.task;
+        if !o.is_finite() || !self.world.sphere_position_m().is_finite() {
+            Some(EndReason::NonFinite)
+        } else if o.x_m >= t.goal_x_m {
+            Some(EndReason::ReachedGoal)
+        } else if o.x_m < t.min_x_m {
+            Some(EndReason::BackedOff)
+        } else if o.y_m.abs() > t.max_abs_y_m {
+            Some(EndReason::LeftCorridor)
+        } else if o.yaw_rad.abs() > t.max_abs_yaw_rad {
+            Some(EndReason::YawLimit)
+        } else if self.steps >= t.max_steps {
+            Some(EndReason::StepLimit)
+        } else {
+            None
+        }
+    }
+
+    /// Equations 3-7: w1 xdot / v_max + w2 |yaw| / pi + w3 pitch / pi + w4, plus +-R_T at the end.
+    fn reward(&self, o: &Observation) -> f32 {
+        let w = &self.scenario.reward;
+        let pi = std::f32::consts::PI;
+        if self.end == Some(EndReason::NonFinite) {
+            return -w.terminal_reward;
+        }
+        let x_dot_m_s = self.world.robot_state().linvel_m_s.x;
+        let shaped = w.w1_velocity * x_dot_m_s / self.scenario.robot.max_speed_m_s()
+            + w.w2_yaw * o.yaw_rad.abs() / pi
+            + w.w3_pitch * o.pitch_rad / pi
+            + w.w4_step;
+        let terminal = match self.end {
+            None => 0.0,
+            Some(EndReason::ReachedGoal) => w.terminal_reward,
+            Some(_) => -w.terminal_reward,
+        };
+        shaped + terminal
+    }
+}
+
+fn footprint_of(scenario: &Scenario, world: &SimWorld) -> FootprintTracker {
+    let robot = world.robot_state();
+    FootprintTracker::new(
+        scenario.robot.track_length_m / 2.0,
+        scenario.robot.total_width_m() / 2.0,
+        robot.to_robot_frame(world.sphere_position_m()),
+    )
+}
+
+fn to_na(v: Vector) -> Vector3<f32> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn segments_tile_the_belly() {
+        let w = 0.12;
+        assert_eq!(Segment::D3.range_m(w), (-0.1 * w, 0.1 * w));
+        for pair in Segment::ALL.windows(2) {
+            assert!((pair[0].range_m(w).0 - pair[1].range_m(w).1).abs() < 1e-7);
+        }
+        assert_eq!("d4".parse::<Segment>(), Ok(Segment::D4));
+        assert!("D6".parse::<Segment>().is_err());
+    }
+
+    #[test]
+    fn footprint_exit_edges() {
+        let mut t = FootprintTracker::new(0.2, 0.11, Vector::new(0.15, 0.0, 0.0));
+        t.update(Vector::new(0.0, 0.0, 0.0));
+        assert!(!t.went_over());
+        t.update(Vector::new(-0.21, 0.0, 0.0));
+        assert!(t.went_over(), "left through the rear");
+        t.update(Vector::new(-0.1, 0.0, 0.0));
+        assert!(!t.went_over(), "back under the robot");
+        t.update(Vector::new(-0.1, 0.12, 0.0));
+        assert!(!t.went_over(), "left through the side: around, not over");
+    }
+}

@@ -1,0 +1,229 @@
+//! Evaluation: many seeded episodes per segment, run in parallel, any action picker.
+
+use std::path::PathBuf;
+
+use policy_core::{Action, Observation};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::baseline::Baseline;
+use crate::env::{EndReason, Env, EnvError, Segment, Start};
+use crate::scenario::{Scenario, ScenarioError};
+
+/// Anything that picks actions: baselines, scripts, trained policies.
+pub trait Controller: Send {
+    /// Called before each episode.
+    fn reset(&mut self);
+    fn act(&mut self, observation: &Observation) -> Action;
+}
+
+impl<C: Controller + ?Sized> Controller for Box<C> {
+    fn reset(&mut self) {
+        (**self).reset()
+    }
+    fn act(&mut self, observation: &Observation) -> Action {
+        (**self).act(observation)
+    }
+}
+
+/// Builds the controller for one episode from its segment and seed.
+pub type ControllerFactory<'a> = dyn Fn(Segment, u64) -> Box<dyn Controller> + Sync + 'a;
+
+/// How one episode went.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EpisodeOutcome {
+    pub segment: Segment,
+    pub seed: u64,
+    pub entry_p_m: f32,
+    pub end: EndReason,
+    pub went_over: bool,
+    pub steps: u32,
+    pub episode_return: f32,
+}
+
+impl EpisodeOutcome {
+    pub fn reached_goal(&self) -> bool {
+        self.end == EndReason::ReachedGoal
+    }
+}
+
+/// Runs one episode to its end.
+pub fn run_episode(env: &mut Env, controller: &mut dyn Controller, segment: Segment, seed: u64, start: Start) -> EpisodeOutcome {
+    controller.reset();
+    let mut observation = env.reset(seed, start);
+    let mut episode_return = 0.0;
+    loop {
+        let result = env.step(controller.act(&observation));
+        episode_return += result.reward;
+        observation = result.observation;
+        if let (true, Some(end)) = (result.done, result.info.end) {
+            return EpisodeOutcome {
+                segment,
+                seed,
+                entry_p_m: env.entry_p_m(),
+                end,
+                went_over: result.info.went_over,
+                steps: result.info.step,
+                episode_return,
+            };
+        }
+    }
+}
+
+/// The seed of episode `episode` of `segment` in an evaluation seeded with `base_seed`
+/// (SplitMix64 of the three, so neighbouring episodes get unrelated seeds).
+pub fn episode_seed(base_seed: u64, segment: Segment, episode: u32) -> u64 {
+    let mut z = base_seed ^ ((segment as u64) << 32 | episode as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Runs `episodes_per_segment` episodes in each of `segments` on rayon's pool; the outcomes do
+/// not depend on the number of threads.
+pub fn run_episodes(
+    scenario: &Scenario,
+    segments: &[Segment],
+    episodes_per_segment: u32,
+    base_seed: u64,
+    make_controller: &ControllerFactory<'_>,
+) -> Result<Vec<EpisodeOutcome>, EnvError> {
+    Env::new(scenario.clone())?;
+    let jobs: Vec<(Segment, u32)> = segments.iter().flat_map(|&s| (0..episodes_per_segment).map(move |e| (s, e))).collect();
+    Ok(jobs
+        .par_iter()
+        .map_init(
+            || Env::new(scenario.clone()).expect("the scenario was accepted just above"),
+            |env, &(segment, episode)| {
+                let seed = episode_seed(base_seed, segment, episode);
+                let mut controller = make_controller(segment, seed);
+                run_episode(env, controller.as_mut(), segment, seed, Start::Segment(segment))
+            },
+        )
+        .collect())
+}
+
+/// One segment's line of the evaluation report.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SegmentReport {
+    pub segment: String,
+    pub episodes: u32,
+    pub reached: u32,
+    pub went_over: u32,
+    /// Median episode length of the episodes that reached the goal; `null` if none did.
+    pub median_steps_reached: Option<f64>,
+    pub mean_return: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct EvalReport {
+    pub segments: Vec<SegmentReport>,
+}
+
+impl EvalReport {
+    pub fn from_outcomes(segments: &[Segment], outcomes: &[EpisodeOutcome]) -> Self {
+        let segments = segments
+            .iter()
+            .map(|&segment| {
+                let mine: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.segment == segment).collect();
+                let mut reached_steps: Vec<u32> = mine.iter().filter(|o| o.reached_goal()).map(|o| o.steps).collect();
+                reached_steps.sort_unstable();
+                let median_steps_reached = match reached_steps.len() {
+                    0 => None,
+                    n if n % 2 == 1 => Some(reached_steps[n / 2] as f64),
+                    n => Some((reached_steps[n / 2 - 1] + reached_steps[n / 2]) as f64 / 2.0),
+                };
+                let total: f64 = mine.iter().map(|o| o.episode_return as f64).sum();
+                SegmentReport {
+                    segment: segment.name().to_string(),
+                    episodes: mine.len() as u32,
+                    reached: mine.iter().filter(|o| o.reached_goal()).count() as u32,
+                    went_over: mine.iter().filter(|o| o.went_over).count() as u32,
+                    median_steps_reached,
+                    mean_return: if mine.is_empty() { 0.0 } else { total / mine.len() as f64 },
+                }
+            })
+            .collect();
+        EvalReport { segments }
+    }
+
+    /// The report as a fixed-width text table.
+    pub fn table(&self) -> String {
+        let mut out = format!("{:<8}{:>9}{:>9}{:>11}{:>15}{:>13}\n", "segment", "episodes", "reached", "went_over", "median_steps", "mean_return");
+        for s in &self.segments {
+            let median = s.median_steps_reached.map_or("-".to_string(), |m| format!("{m:.1}"));
+            out += &format!("{:<8}{:>9}{:>9}{:>11}{:>15}{:>13.2}\n", s.segment, s.episodes, s.reached, s.went_over, median, s.mean_return);
+        }
+        out
+    }
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// Baseline policy to evaluate (without --baseline or --policy: the shipped trained policy).
+    #[arg(long, value_enum, conflicts_with = "policy")]
+    pub baseline: Option<Baseline>,
+    /// Trained policy file (f32 or int8 weights).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// With the shipped policy: its int8 file.
+    #[arg(long, conflicts_with_all = ["policy", "baseline"])]
+    pub int8: bool,
+    #[arg(long, default_value_t = 100)]
+    pub episodes_per_segment: u32,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+    #[error(transparent)]
+    Policy(#[from] crate::trained::TrainedPolicyError),
+}
+
+/// Loads `--scenario` or the default.
+pub fn load_scenario(path: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
+    path.map_or_else(|| Ok(Scenario::default()), Scenario::from_file)
+}
+
+/// Writes `value` as pretty JSON, creating parent folders.
+pub fn write_json(path: &std::path::Path, value: &impl Serialize) -> Result<(), std::io::Error> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    let text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
+    std::fs::write(path, text + "\n")
+}
+
+pub fn run(args: &EvalArgs) -> Result<(), EvalError> {
+    let scenario = load_scenario(args.scenario.as_deref())?;
+    let outcomes = match args.baseline {
+        Some(baseline) => {
+            let factory = move |_: Segment, seed: u64| baseline.controller(seed);
+            run_episodes(&scenario, &Segment::ALL, args.episodes_per_segment, args.seed, &factory)?
+        }
+        None => {
+            let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
+            let factory = crate::trained::PolicyFile::load(&path)?.controller_factory();
+            run_episodes(&scenario, &Segment::ALL, args.episodes_per_segment, args.seed, &factory)?
+        }
+    };
+    let report = EvalReport::from_outcomes(&Segment::ALL, &outcomes);
+    print!("{}", report.table());
+    if let Some(path) = &args.json {
+        write_json(path, &report).map_err(|source| EvalError::Write { path: path.display().to_string(), source })?;
+    }
+    Ok(())
+}

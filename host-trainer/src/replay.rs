@@ -1,0 +1,338 @@
+//! `replay`: one episode written out as a trajectory CSV and pictures a person looks at: the
+//! top view and side view of the robot and sphere at key frames (like the paper's Figs. 3 and
+//! 5) and the action timeline (like Fig. 6).
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use plotters::coord::types::RangedCoordf32;
+use plotters::prelude::*;
+use policy_core::{Action, N_ACTIONS, Observation};
+use rapier3d::glamx::Quat;
+use rapier3d::math::Vector;
+
+use crate::baseline::{Baseline, OpenLoop, ScriptError};
+use crate::env::{Env, EnvError, Info, Segment, Start};
+use crate::eval::{Controller, load_scenario};
+use crate::scenario::{Scenario, ScenarioError};
+
+/// Fonts tried for the pictures' labels (Debian: fonts-dejavu-core).
+const FONT_PATHS: [&str; 2] = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf"];
+/// Robot outlines drawn in the top and side views.
+const KEY_FRAMES: usize = 7;
+/// Pixels per metre of the top and side views.
+const PIXELS_PER_M: f32 = 1400.0;
+
+/// The state at one control step and the action taken from it (`None` at the end).
+#[derive(Debug, Clone, Copy)]
+pub struct Frame {
+    pub observation: Observation,
+    pub info: Info,
+    pub action: Option<Action>,
+    pub reward: f32,
+}
+
+/// Runs one episode and keeps every control step's state.
+pub fn record_episode(env: &mut Env, controller: &mut dyn Controller, seed: u64, start: Start) -> Vec<Frame> {
+    controller.reset();
+    let mut observation = env.reset(seed, start);
+    let mut frames = vec![Frame { observation, info: env.info(), action: None, reward: 0.0 }];
+    loop {
+        let action = controller.act(&observation);
+        if let Some(last) = frames.last_mut() {
+            last.action = Some(action);
+        }
+        let result = env.step(action);
+        observation = result.observation;
+        frames.push(Frame { observation, info: result.info, action: None, reward: result.reward });
+        if result.done {
+            return frames;
+        }
+    }
+}
+
+/// The trajectory as CSV: time, robot pose and velocities (observation order), sphere
+/// position, the action taken from that state, drive speeds and the reward received on arrival.
+pub fn trajectory_csv(frames: &[Frame]) -> String {
+    let mut out = String::from(
+        "time_s,step,x_m,y_m,z_m,vx_m_s,vy_m_s,vz_m_s,roll_rad,pitch_rad,yaw_rad,roll_rate_rad_s,pitch_rate_rad_s,yaw_rate_rad_s,\
+         sphere_x_m,sphere_y_m,sphere_z_m,action,right_rad_s,left_rad_s,reward,went_over\n",
+    );
+    for f in frames {
+        let _ = write!(out, "{:.3},{}", f.info.time_s, f.info.step);
+        for v in &f.observation.to_array()[..12] {
+            let _ = write!(out, ",{v:.6}");
+        }
+        let [sx, sy, sz] = f.info.sphere_position_m;
+        let action = f.action.map_or(String::new(), |a| a.index().to_string());
+        let _ = writeln!(
+            out,
+            ",{sx:.6},{sy:.6},{sz:.6},{action},{:.4},{:.4},{:.5},{}",
+            f.info.drive_rad_s[0], f.info.drive_rad_s[1], f.reward, f.info.went_over
+        );
+    }
+    out
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReplayArgs {
+    /// Without --baseline, --script or --policy: the shipped trained policy.
+    #[arg(long, value_enum, conflicts_with = "policy")]
+    pub baseline: Option<Baseline>,
+    /// Trained policy file (f32 or int8 weights).
+    #[arg(long, conflicts_with = "script")]
+    pub policy: Option<PathBuf>,
+    /// With the shipped policy: its int8 file.
+    #[arg(long, conflicts_with_all = ["policy", "baseline", "script"])]
+    pub int8: bool,
+    /// Open-loop action script instead of a baseline, e.g. "3x20,7x150".
+    #[arg(long, conflicts_with = "baseline")]
+    pub script: Option<String>,
+    #[arg(long, default_value = "D3")]
+    pub segment: Segment,
+    /// Seed of the reset (draws p in the segment) and of the random baseline.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Use this p [m] instead of drawing one from the segment.
+    #[arg(long)]
+    pub entry_p: Option<f32>,
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Output folder for trajectory.csv, top_view.png, side_view.png, actions.png.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Script(#[from] ScriptError),
+    #[error(transparent)]
+    Policy(#[from] crate::trained::TrainedPolicyError),
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+    #[error("no font for the picture labels: install fonts-dejavu-core (looked for {0:?})")]
+    NoFont(Vec<&'static str>),
+    #[error("drawing {path} failed: {message}")]
+    Draw { path: String, message: String },
+}
+
+pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
+    let scenario = load_scenario(args.scenario.as_deref())?;
+    let mut env = Env::new(scenario.clone())?;
+    let (mut controller, name): (Box<dyn Controller>, String) = match (&args.script, args.baseline) {
+        (Some(script), _) => (Box::new(OpenLoop::parse(script)?), format!("script {script}")),
+        (None, Some(baseline)) => (baseline.controller(args.seed), format!("{baseline:?} baseline")),
+        (None, None) => {
+            let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
+            let file = crate::trained::PolicyFile::load(&path)?;
+            let name = format!("policy {}", path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned()));
+            (Box::new(file.controller()), name)
+        }
+    };
+    let start = args.entry_p.map_or(Start::Segment(args.segment), Start::EntryP);
+    let frames = record_episode(&mut env, controller.as_mut(), args.seed, start);
+    let title = format!("{name}, {}, p = {:+.3} m", args.segment, env.entry_p_m());
+    write_replay(&args.out, &scenario, &frames, &title)?;
+    let last = frames.last().map(|f| f.info);
+    println!(
+        "p = {:+.4} m, {} steps, end {:?}, went over {}; wrote {}",
+        env.entry_p_m(),
+        last.map_or(0, |i| i.step),
+        last.and_then(|i| i.end),
+        last.is_some_and(|i| i.went_over),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Writes trajectory.csv, top_view.png, side_view.png and actions.png into `dir`.
+pub fn write_replay(dir: &Path, scenario: &Scenario, frames: &[Frame], title: &str) -> Result<(), ReplayError> {
+    std::fs::create_dir_all(dir).map_err(|source| ReplayError::Write { path: dir.display().to_string(), source })?;
+    let csv_path = dir.join("trajectory.csv");
+    std::fs::write(&csv_path, trajectory_csv(frames)).map_err(|source| ReplayError::Write { path: csv_path.display().to_string(), source })?;
+    register_font()?;
+    let outline = RobotOutline::new(scenario);
+    draw_view(&dir.join("top_view.png"), scenario, frames, &outline, View::Top, title)?;
+    draw_view(&dir.join("side_view.png"), scenario, frames, &outline, View::Side, title)?;
+    draw_actions(&dir.join("actions.png"), frames, title)
+}
+
+fn register_font() -> Result<(), ReplayError> {
+    let bytes = FONT_PATHS.iter().find_map(|p| std::fs::read(p).ok()).ok_or(ReplayError::NoFont(FONT_PATHS.to_vec()))?;
+    // plotters keeps registered fonts for the whole process.
+    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| ReplayError::NoFont(FONT_PATHS.to_vec()))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum View {
+    /// World X-Y seen from above.
+    Top,
+    /// World X-Z seen from the robot's right side.
+    Side,
+}
+
+/// The robot's outline in its own frame: the footprint rectangle (top view) and the side
+/// profile of a track with the body box (side view).
+struct RobotOutline {
+    footprint: Vec<Vector>,
+    side: Vec<Vector>,
+    body: Vec<Vector>,
+}
+
+impl RobotOutline {
+    fn new(scenario: &Scenario) -> Self {
+        let r = &scenario.robot;
+        let (hl, hw) = (r.track_length_m / 2.0, r.total_width_m() / 2.0);
+        let bottom = -r.origin_height_m;
+        let footprint = [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw), (hl, hw)].iter().map(|&(x, y)| Vector::new(x, y, bottom)).collect();
+        let rad = r.sprocket_radius_m;
+        let axle_x = hl - rad;
+        let axle_z = bottom + rad;
+        let mut side = Vec::new();
+        for (cx, a0) in [(axle_x, -std::f32::consts::FRAC_PI_2), (-axle_x, std::f32::consts::FRAC_PI_2)] {
+            for i in 0..=12 {
+                let a = a0 + std::f32::consts::PI * i as f32 / 12.0;
+                side.push(Vector::new(cx + rad * a.cos(), 0.0, axle_z + rad * a.sin()));
+            }
+        }
+        side.push(side[0]);
+        let (bl, b0, b1) = (r.belly_length_m / 2.0, bottom + r.belly_gap_m, bottom + r.body_height_m);
+        let body = [(bl, b0), (bl, b1), (-bl, b1), (-bl, b0), (bl, b0)].iter().map(|&(x, z)| Vector::new(x, 0.0, z)).collect();
+        RobotOutline { footprint, side, body }
+    }
+}
+
+fn to_world(info: &Info, p: Vector) -> Vector {
+    let pose = info.robot;
+    let q = Quat::from_euler(rapier3d::glamx::EulerRot::ZYX, pose.yaw_rad, pose.pitch_rad, pose.roll_rad);
+    Vector::from_array(pose.position_m) + q * p
+}
+
+fn project(view: View, p: Vector) -> (f32, f32) {
+    match view {
+        View::Top => (p.x, p.y),
+        View::Side => (p.x, p.z),
+    }
+}
+
+fn key_frame_indices(n: usize) -> Vec<usize> {
+    if n <= KEY_FRAMES {
+        return (0..n).collect();
+    }
+    (0..KEY_FRAMES).map(|k| k * (n - 1) / (KEY_FRAMES - 1)).collect()
+}
+
+fn draw_error(path: &Path, e: impl std::fmt::Display) -> ReplayError {
+    ReplayError::Draw { path: path.display().to_string(), message: e.to_string() }
+}
+
+fn draw_view(path: &Path, scenario: &Scenario, frames: &[Frame], outline: &RobotOutline, view: View, title: &str) -> Result<(), ReplayError> {
+    let keys = key_frame_indices(frames.len());
+    let radius = scenario.sphere.radius_m;
+    let circle = |centre: [f32; 3]| -> Vec<(f32, f32)> {
+        let (cx, cy) = project(view, Vector::from_array(centre));
+        (0..=32).map(|i| i as f32 * std::f32::consts::TAU / 32.0).map(|a| (cx + radius * a.cos(), cy + radius * a.sin())).collect()
+    };
+    let shapes: Vec<Vec<Vec<(f32, f32)>>> = keys
+        .iter()
+        .map(|&k| {
+            let info = &frames[k].info;
+            let polys: Vec<&Vec<Vector>> = match view {
+                View::Top => vec![&outline.footprint],
+                View::Side => vec![&outline.side, &outline.body],
+            };
+            let mut shapes: Vec<Vec<(f32, f32)>> = polys.iter().map(|poly| poly.iter().map(|&p| project(view, to_world(info, p))).collect()).collect();
+            shapes.push(circle(info.sphere_position_m));
+            shapes
+        })
+        .collect();
+    let track: Vec<(f32, f32)> = frames.iter().map(|f| project(view, Vector::from_array(f.info.robot.position_m))).collect();
+    let sphere_track: Vec<(f32, f32)> = frames.iter().map(|f| project(view, Vector::from_array(f.info.sphere_position_m))).collect();
+    let goal_x = scenario.task.goal_x_m;
+    let all = shapes.iter().flatten().flatten().chain(track.iter()).copied();
+    let (mut x0, mut x1, mut y0, mut y1) = all.fold((goal_x, goal_x, 0.0f32, 0.0f32), |(a, b, c, d), (x, y)| (a.min(x), b.max(x), c.min(y), d.max(y)));
+    let pad = 0.05;
+    (x0, x1, y0, y1) = (x0 - pad, x1 + pad, y0 - pad, y1 + pad);
+    let plot_w = ((x1 - x0) * PIXELS_PER_M) as u32;
+    let plot_h = ((y1 - y0) * PIXELS_PER_M) as u32;
+    let (margin_left, margin_bottom, margin_top) = (70u32, 50u32, 40u32);
+    let size = (plot_w + margin_left + 20, plot_h + margin_bottom + margin_top);
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_error(path, e))?;
+    let caption = match view {
+        View::Top => format!("top view (X-Y): {title}"),
+        View::Side => format!("side view (X-Z): {title}"),
+    };
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(margin_bottom - 10)
+        .y_label_area_size(margin_left - 10)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| draw_error(path, e))?;
+    let y_name = if view == View::Top { "Y [m]" } else { "Z [m]" };
+    chart.configure_mesh().x_desc("X [m]").y_desc(y_name).light_line_style(WHITE).draw().map_err(|e| draw_error(path, e))?;
+    draw_reference_lines(&mut chart, view, goal_x, (x0, x1), (y0, y1)).map_err(|e| draw_error(path, e))?;
+    chart.draw_series(LineSeries::new(track, BLUE.mix(0.4))).map_err(|e| draw_error(path, e))?;
+    chart.draw_series(LineSeries::new(sphere_track, GREEN.mix(0.5))).map_err(|e| draw_error(path, e))?;
+    for (n, (shape_set, &k)) in shapes.iter().zip(&keys).enumerate() {
+        let shade = 0.25 + 0.75 * n as f64 / (keys.len().max(2) - 1) as f64;
+        let (robot_shapes, sphere) = shape_set.split_at(shape_set.len() - 1);
+        for poly in robot_shapes {
+            chart.draw_series(LineSeries::new(poly.clone(), BLUE.mix(shade).stroke_width(2))).map_err(|e| draw_error(path, e))?;
+        }
+        chart.draw_series(std::iter::once(Polygon::new(sphere[0].clone(), GREEN.mix(0.25 * shade)))).map_err(|e| draw_error(path, e))?;
+        chart.draw_series(LineSeries::new(sphere[0].clone(), GREEN.mix(shade).stroke_width(2))).map_err(|e| draw_error(path, e))?;
+        let (lx, ly) = project(view, Vector::from_array(frames[k].info.robot.position_m));
+        chart
+            .draw_series(std::iter::once(Text::new(format!("t={}", frames[k].info.step), (lx, ly), ("sans-serif", 14))))
+            .map_err(|e| draw_error(path, e))?;
+    }
+    root.present().map_err(|e| draw_error(path, e))
+}
+
+fn draw_reference_lines(
+    chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<RangedCoordf32, RangedCoordf32>>,
+    view: View,
+    goal_x: f32,
+    (x0, x1): (f32, f32),
+    (y0, y1): (f32, f32),
+) -> Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>> {
+    chart.draw_series(LineSeries::new([(goal_x, y0), (goal_x, y1)], RED.stroke_width(2)))?;
+    if view == View::Side {
+        chart.draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], BLACK.stroke_width(1)))?;
+    }
+    Ok(())
+}
+
+fn draw_actions(path: &Path, frames: &[Frame], title: &str) -> Result<(), ReplayError> {
+    let steps: Vec<(u32, usize)> = frames.iter().filter_map(|f| f.action.map(|a| (f.info.step, a.index()))).collect();
+    let last_step = steps.last().map_or(1, |s| s.0 + 1);
+    let root = BitMapBackend::new(path, (1000, 360)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_error(path, e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("actions: {title}"), ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0f32..last_step as f32, -0.5f32..(N_ACTIONS as f32 - 0.5))
+        .map_err(|e| draw_error(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("step")
+        .y_desc("action")
+        .y_labels(N_ACTIONS)
+        .y_label_formatter(&|v| format!("{:.0}", v))
+        .draw()
+        .map_err(|e| draw_error(path, e))?;
+    // A staircase: each action holds for one control step.
+    let stairs: Vec<(f32, f32)> = steps.iter().flat_map(|&(s, a)| [(s as f32, a as f32), (s as f32 + 1.0, a as f32)]).collect();
+    chart.draw_series(LineSeries::new(stairs, BLUE.stroke_width(2))).map_err(|e| draw_error(path, e))?;
+    root.present().map_err(|e| draw_error(path, e))
+}

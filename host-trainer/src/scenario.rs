@@ -1,0 +1,307 @@
+//! Every physical and task parameter of an episode, loadable from TOML.
+//!
+//! [`Scenario::default`] is the paper's task with this project's robot model (the constants in
+//! [`crate::sim::geometry`]); `scenarios/default.toml` spells the same values out so users can copy
+//! and edit it. Any key left out of a file keeps its default; unknown keys are errors.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::sim::geometry as geo;
+
+/// The crawler's shape, mass and drive. Lengths in metres, robot frame x forward, z up.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobotParams {
+    pub track_length_m: f32,
+    pub track_width_m: f32,
+    pub sprocket_radius_m: f32,
+    /// W: width of the belly's flat bottom, between the tracks.
+    pub belly_width_m: f32,
+    pub belly_length_m: f32,
+    /// Height of the belly bottom above the tracks' ground plane.
+    pub belly_gap_m: f32,
+    pub body_height_m: f32,
+    /// Height of the robot frame origin above the tracks' ground plane.
+    pub origin_height_m: f32,
+    pub mass_kg: f32,
+    /// Centre of mass in the robot frame.
+    pub com_x_m: f32,
+    pub com_z_m: f32,
+    pub track_friction: f32,
+    pub belly_friction: f32,
+    /// First-order lag of the sprocket speed behind its command.
+    pub motor_time_constant_s: f32,
+    /// Largest sprocket speed the drive accepts; commands beyond it are clamped.
+    pub motor_max_rad_s: f32,
+}
+
+impl Default for RobotParams {
+    fn default() -> Self {
+        Self {
+            track_length_m: geo::TRACK_LENGTH_M,
+            track_width_m: geo::TRACK_WIDTH_M,
+            sprocket_radius_m: geo::SPROCKET_RADIUS_M,
+            belly_width_m: geo::BELLY_WIDTH_M,
+            belly_length_m: geo::BELLY_LENGTH_M,
+            belly_gap_m: geo::BELLY_GAP_M,
+            body_height_m: geo::BODY_HEIGHT_M,
+            origin_height_m: geo::ORIGIN_HEIGHT_M,
+            mass_kg: geo::ROBOT_MASS_KG,
+            com_x_m: geo::COM_X_M,
+            com_z_m: geo::COM_Z_M,
+            track_friction: geo::TRACK_FRICTION,
+            belly_friction: geo::BELLY_FRICTION,
+            motor_time_constant_s: geo::MOTOR_TIME_CONSTANT_S,
+            motor_max_rad_s: geo::MOTOR_MAX_RAD_S,
+        }
+    }
+}
+
+impl RobotParams {
+    /// v_max of the reward: both belts at the action speed.
+    pub fn max_speed_m_s(&self) -> f32 {
+        policy_core::TRACK_SPEED_RAD_S * self.sprocket_radius_m
+    }
+
+    /// Full width over both tracks.
+    pub fn total_width_m(&self) -> f32 {
+        self.belly_width_m + 2.0 * self.track_width_m
+    }
+}
+
+/// The loose obstacle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SphereParams {
+    pub radius_m: f32,
+    pub density_kg_m3: f32,
+    pub friction: f32,
+    /// Angular damping standing in for rolling resistance (rapier has none).
+    pub rolling_damping_per_s: f32,
+}
+
+impl Default for SphereParams {
+    fn default() -> Self {
+        Self {
+            radius_m: geo::SPHERE_RADIUS_M,
+            density_kg_m3: geo::SPHERE_DENSITY_KG_M3,
+            friction: geo::SPHERE_FRICTION,
+            rolling_damping_per_s: geo::SPHERE_ROLLING_DAMPING_PER_S,
+        }
+    }
+}
+
+/// The paper's start pose and goal; the sphere is placed touching the robot's underside at p.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TaskParams {
+    pub start_x_m: f32,
+    pub start_y_m: f32,
+    pub start_z_m: f32,
+    pub start_roll_rad: f32,
+    pub start_pitch_rad: f32,
+    pub start_yaw_rad: f32,
+    pub goal_x_m: f32,
+    /// The episode fails when x drops below this.
+    pub min_x_m: f32,
+    pub max_abs_y_m: f32,
+    pub max_abs_yaw_rad: f32,
+    pub max_steps: u32,
+    pub control_step_s: f32,
+}
+
+impl Default for TaskParams {
+    fn default() -> Self {
+        Self {
+            start_x_m: -0.235,
+            start_y_m: 0.0,
+            start_z_m: 0.14,
+            start_roll_rad: 0.0,
+            start_pitch_rad: -0.15,
+            start_yaw_rad: 0.0,
+            goal_x_m: 0.5,
+            min_x_m: -0.6,
+            max_abs_y_m: 0.7,
+            max_abs_yaw_rad: std::f32::consts::FRAC_PI_2,
+            max_steps: 200,
+            control_step_s: 0.1,
+        }
+    }
+}
+
+/// Table II's reward weights (equations 6 and 7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardParams {
+    pub w1_velocity: f32,
+    pub w2_yaw: f32,
+    pub w3_pitch: f32,
+    pub w4_step: f32,
+    pub terminal_reward: f32,
+}
+
+impl Default for RewardParams {
+    fn default() -> Self {
+        Self { w1_velocity: 1.0, w2_yaw: -1.0, w3_pitch: 1.0, w4_step: -0.1, terminal_reward: 100.0 }
+    }
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PhysicsParams {
+    pub rate_hz: f32,
+    pub solver_iterations: u32,
+    pub gravity_m_s2: f32,
+}
+
+impl Default for PhysicsParams {
+    fn default() -> Self {
+        Self { rate_hz: geo::PHYSICS_RATE_HZ, solver_iterations: geo::SOLVER_ITERATIONS, gravity_m_s2: 9.81 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    pub robot: RobotParams,
+    pub sphere: SphereParams,
+    pub task: TaskParams,
+    pub reward: RewardParams,
+    pub physics: PhysicsParams,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot read scenario file {path}: {source}")]
+    Read { path: String, source: std::io::Error },
+    #[error("scenario file {path} is not valid: {source}")]
+    Parse { path: String, source: toml::de::Error },
+    #[error("scenario value {name} = {value} is out of range: {rule}")]
+    OutOfRange { name: &'static str, value: f32, rule: &'static str },
+}
+
+impl Scenario {
+    /// Reads and validates a TOML scenario.
+    pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: shown.clone(), source })?;
+        let scenario: Scenario = toml::from_str(&text).map_err(|source| ScenarioError::Parse { path: shown, source })?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Checks every value a simulation cannot run with.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let r = &self.robot;
+        let s = &self.sphere;
+        let t = &self.task;
+        let positive = [
+            ("robot.track_length_m", r.track_length_m),
+            ("robot.track_width_m", r.track_width_m),
+            ("robot.sprocket_radius_m", r.sprocket_radius_m),
+            ("robot.belly_width_m", r.belly_width_m),
+            ("robot.belly_length_m", r.belly_length_m),
+            ("robot.body_height_m", r.body_height_m),
+            ("robot.mass_kg", r.mass_kg),
+            ("robot.motor_time_constant_s", r.motor_time_constant_s),
+            ("robot.motor_max_rad_s", r.motor_max_rad_s),
+            ("sphere.radius_m", s.radius_m),
+            ("sphere.density_kg_m3", s.density_kg_m3),
+            ("task.control_step_s", t.control_step_s),
+            ("physics.rate_hz", self.physics.rate_hz),
+            ("physics.gravity_m_s2", self.physics.gravity_m_s2),
+        ];
+        for (name, value) in positive {
+            check(name, value, value.is_finite() && value > 0.0, "must be a finite number > 0")?;
+        }
+        let non_negative = [
+            ("robot.belly_gap_m", r.belly_gap_m),
+            ("robot.track_friction", r.track_friction),
+            ("robot.belly_friction", r.belly_friction),
+            ("sphere.friction", s.friction),
+            ("sphere.rolling_damping_per_s", s.rolling_damping_per_s),
+        ];
+        for (name, value) in non_negative {
+            check(name, value, value.is_finite() && value >= 0.0, "must be a finite number >= 0")?;
+        }
+        let finite = [
+            ("robot.com_x_m", r.com_x_m),
+            ("robot.com_z_m", r.com_z_m),
+            ("robot.origin_height_m", r.origin_height_m),
+            ("task.start_x_m", t.start_x_m),
+            ("task.start_y_m", t.start_y_m),
+            ("task.start_z_m", t.start_z_m),
+            ("task.start_roll_rad", t.start_roll_rad),
+            ("task.start_pitch_rad", t.start_pitch_rad),
+            ("task.start_yaw_rad", t.start_yaw_rad),
+            ("task.goal_x_m", t.goal_x_m),
+            ("task.min_x_m", t.min_x_m),
+            ("task.max_abs_y_m", t.max_abs_y_m),
+            ("task.max_abs_yaw_rad", t.max_abs_yaw_rad),
+            ("reward.w1_velocity", self.reward.w1_velocity),
+            ("reward.w2_yaw", self.reward.w2_yaw),
+            ("reward.w3_pitch", self.reward.w3_pitch),
+            ("reward.w4_step", self.reward.w4_step),
+            ("reward.terminal_reward", self.reward.terminal_reward),
+        ];
+        for (name, value) in finite {
+            check(name, value, value.is_finite(), "must be a finite number")?;
+        }
+        check("robot.sprocket_radius_m", r.sprocket_radius_m, 2.0 * r.sprocket_radius_m < r.track_length_m, "the track must be longer than its sprocket diameter")?;
+        check("robot.belly_gap_m", r.belly_gap_m, r.belly_gap_m < r.body_height_m, "the belly must start below the body's top")?;
+        check("robot.belly_length_m", r.belly_length_m, r.belly_length_m <= r.track_length_m, "must not exceed robot.track_length_m")?;
+        check("task.max_steps", t.max_steps as f32, t.max_steps > 0, "must be > 0")?;
+        check("task.goal_x_m", t.goal_x_m, t.goal_x_m > t.start_x_m, "the goal must lie ahead of the start")?;
+        check("task.min_x_m", t.min_x_m, t.min_x_m < t.start_x_m, "must lie behind the start")?;
+        let substeps = t.control_step_s * self.physics.rate_hz;
+        check("physics.rate_hz", self.physics.rate_hz, (substeps - substeps.round()).abs() < 1e-3 && substeps >= 1.0, "must be a whole multiple of 1 / task.control_step_s")?;
+        check("physics.solver_iterations", self.physics.solver_iterations as f32, self.physics.solver_iterations > 0, "must be > 0")?;
+        Ok(())
+    }
+
+    /// Physics steps per control step.
+    pub fn substeps(&self) -> u32 {
+        (self.task.control_step_s * self.physics.rate_hz).round() as u32
+    }
+}
+
+fn check(name: &'static str, value: f32, ok: bool, rule: &'static str) -> Result<(), ScenarioError> {
+    if ok { Ok(()) } else { Err(ScenarioError::OutOfRange { name, value, rule }) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DEFAULT_FILE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/default.toml");
+
+    #[test]
+    fn default_file_spells_out_the_defaults() {
+        let from_file = Scenario::from_file(Path::new(DEFAULT_FILE)).unwrap();
+        assert_eq!(from_file, Scenario::default());
+        Scenario::default().validate().unwrap();
+    }
+
+    #[test]
+    fn bad_values_name_the_key() {
+        let bad: Scenario = toml::from_str("[sphere]\nradius_m = -0.01").unwrap();
+        let e = bad.validate().unwrap_err().to_string();
+        assert!(e.contains("sphere.radius_m") && e.contains("-0.01"), "{e}");
+        let bad: Scenario = toml::from_str("[physics]\nrate_hz = 333.0").unwrap();
+        assert!(bad.validate().unwrap_err().to_string().contains("physics.rate_hz"));
+        let unknown = toml::from_str::<Scenario>("[sphere]\nradius = 0.05").unwrap_err().to_string();
+        assert!(unknown.contains("radius"), "{unknown}");
+        let partial: Scenario = toml::from_str("[sphere]\nradius_m = 0.05").unwrap();
+        assert_eq!(partial.sphere.radius_m, 0.05);
+        assert_eq!(partial.robot, RobotParams::default());
+    }
+
+    #[test]
+    fn missing_file_is_a_read_error() {
+        let e = Scenario::from_file(Path::new("/nonexistent/scenario.toml")).unwrap_err();
+        assert!(matches!(e, ScenarioError::Read { .. }), "{e}");
+    }
+}

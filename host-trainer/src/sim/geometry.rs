@@ -1,0 +1,122 @@
+//! The robot model's dimensions and physical constants, and the colliders built from them.
+//!
+//! The paper does not give its crawler's size (its model comes from Okada et al. 2020); these
+//! values are a lab-scale crawler chosen so that the paper's behaviour holds in this simulation
+//! (see each constant). They are the defaults of [`crate::scenario::Scenario`].
+
+use rapier3d::math::Vector;
+use rapier3d::prelude::{ActiveHooks, ColliderBuilder, CoefficientCombineRule};
+
+use crate::scenario::RobotParams;
+
+/// Overall track length, sprocket to sprocket including the rounded ends: a lab-scale crawler
+/// (SPEC's suggestion), long enough that the 0.07 m sphere fits under the belly with room to move.
+pub const TRACK_LENGTH_M: f32 = 0.40;
+/// Width of one track belt.
+pub const TRACK_WIDTH_M: f32 = 0.05;
+/// Sprocket (and track end) radius: 2 rad/s gives 0.08 m/s belt speed (SPEC). The belt thickness
+/// is folded into it, so the track is 2 * radius tall.
+pub const SPROCKET_RADIUS_M: f32 = 0.04;
+/// W, the belly's flat bottom between the tracks. 0.12 m gives 0.22 m over the tracks (SPEC) and
+/// leaves the sphere (0.07 m) room to be moved sideways under the belly by turning.
+pub const BELLY_WIDTH_M: f32 = 0.12;
+/// Belly length; shorter than the tracks so the track ends reach past it.
+pub const BELLY_LENGTH_M: f32 = 0.36;
+/// Belly bottom above the tracks' ground plane. Smaller than the sphere's diameter, so a sphere
+/// under the belly lifts the tracks: that is what makes driving straight fail.
+pub const BELLY_GAP_M: f32 = 0.04;
+/// Height of the body box (belly bottom is at `BELLY_GAP_M`, top at this height).
+pub const BODY_HEIGHT_M: f32 = 0.12;
+/// Robot frame origin above the tracks' ground plane: chosen so that the paper's start pose
+/// (z = 0.14 m, pitch = -0.15 rad) puts the tracks' rear ends on the ground:
+/// 0.14 - 0.16 sin 0.15 + (0.04 - h) cos 0.15 = 0.04 gives h = 0.117 m.
+pub const ORIGIN_HEIGHT_M: f32 = 0.117;
+/// Robot mass (SPEC's suggestion).
+pub const ROBOT_MASS_KG: f32 = 3.0;
+/// Centre of mass in the robot frame, forward of the origin.
+pub const COM_X_M: f32 = 0.03;
+/// Centre of mass in the robot frame, above the origin (negative: below it, near the tracks'
+/// axles where batteries and motors sit).
+pub const COM_Z_M: f32 = -0.067;
+/// The paper's track friction coefficient.
+pub const TRACK_FRICTION: f32 = 0.85;
+/// Friction of the belly plate (smooth plastic or aluminium).
+pub const BELLY_FRICTION: f32 = 0.5;
+/// Sprocket speed lag behind its command: a velocity-controlled drive settling in about 0.15 s.
+pub const MOTOR_TIME_CONSTANT_S: f32 = 0.05;
+/// The drive's speed limit; the actions only use `TRACK_SPEED_RAD_S`.
+pub const MOTOR_MAX_RAD_S: f32 = 4.0;
+/// The paper's sphere.
+pub const SPHERE_RADIUS_M: f32 = 0.035;
+pub const SPHERE_DENSITY_KG_M3: f32 = 3000.0;
+/// Rock on ground and on the belts.
+pub const SPHERE_FRICTION: f32 = 0.85;
+/// Angular damping of the sphere, standing in for rolling resistance.
+pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 2.0;
+/// Ground friction; pairs combine with `min`, so the track-ground pair has the track's 0.85.
+pub const GROUND_FRICTION: f32 = 1.0;
+/// Physics rate.
+pub const PHYSICS_RATE_HZ: f32 = 250.0;
+pub const SOLVER_ITERATIONS: u32 = 4;
+/// Points on each rounded end of a track's convex hull.
+const TRACK_END_SEGMENTS: usize = 8;
+
+/// Which track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    /// Lateral sign in the robot frame (y points left).
+    pub fn y_sign(self) -> f32 {
+        match self {
+            Side::Left => 1.0,
+            Side::Right => -1.0,
+        }
+    }
+}
+
+/// A track: a stadium (two half-discs joined by straight runs) in the robot's x-z plane,
+/// extruded over the track width, as a convex hull.
+pub fn track_collider(robot: &RobotParams, side: Side) -> ColliderBuilder {
+    let r = robot.sprocket_radius_m;
+    let half_straight = robot.track_length_m / 2.0 - r;
+    let axle_z = r - robot.origin_height_m;
+    let y_centre = side.y_sign() * (robot.belly_width_m + robot.track_width_m) / 2.0;
+    let half_w = robot.track_width_m / 2.0;
+    let mut points = Vec::with_capacity(4 * (TRACK_END_SEGMENTS + 1));
+    for (axle_x, start_angle) in [(half_straight, -std::f32::consts::FRAC_PI_2), (-half_straight, std::f32::consts::FRAC_PI_2)] {
+        for i in 0..=TRACK_END_SEGMENTS {
+            let a = start_angle + std::f32::consts::PI * i as f32 / TRACK_END_SEGMENTS as f32;
+            let (x, z) = (axle_x + r * a.cos(), axle_z + r * a.sin());
+            points.push(Vector::new(x, y_centre - half_w, z));
+            points.push(Vector::new(x, y_centre + half_w, z));
+        }
+    }
+    ColliderBuilder::convex_hull(&points)
+        .expect("a stadium with positive size has a convex hull")
+        .friction(robot.track_friction)
+        .friction_combine_rule(CoefficientCombineRule::Min)
+        .density(0.0)
+        .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS)
+}
+
+/// The body box between the tracks; its bottom face is the belly the sphere rolls under.
+pub fn body_collider(robot: &RobotParams) -> ColliderBuilder {
+    let half_h = (robot.body_height_m - robot.belly_gap_m) / 2.0;
+    let centre_z = robot.belly_gap_m + half_h - robot.origin_height_m;
+    ColliderBuilder::cuboid(robot.belly_length_m / 2.0, robot.belly_width_m / 2.0, half_h)
+        .translation(Vector::new(0.0, 0.0, centre_z))
+        .friction(robot.belly_friction)
+        .friction_combine_rule(CoefficientCombineRule::Min)
+        .density(0.0)
+}
+
+/// Principal inertia of the whole robot as a solid box of its outline and mass.
+pub fn robot_principal_inertia(robot: &RobotParams) -> Vector {
+    let (l, w, h) = (robot.track_length_m, robot.total_width_m(), robot.body_height_m);
+    let k = robot.mass_kg / 12.0;
+    Vector::new(k * (w * w + h * h), k * (l * l + h * h), k * (l * l + w * w))
+}

@@ -1,0 +1,239 @@
+//! Does the simulation behave like the paper's? Seeded statistics over many starts per
+//! segment, the climb-over script, flat-ground kinematics, contact sanity and determinism.
+//! Every figure measured is written to `<repo>/target/reports/sim.json`.
+//! Run in release: `cargo test --release -p host-trainer --test sim_fidelity`.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+
+use host_trainer::baseline::{Baseline, OpenLoop};
+use host_trainer::env::{Env, Segment, Start};
+use host_trainer::eval::{Controller, EvalReport, episode_seed, run_episodes};
+use host_trainer::replay::record_episode;
+use host_trainer::scenario::Scenario;
+use host_trainer::sim::{SimWorld, SpherePlacement};
+use policy_core::{Action, TRACK_SPEED_RAD_S};
+use rapier3d::math::Vector;
+use serde_json::{Value, json};
+
+/// Episodes per segment for the statistical tests: 40 gives a 5% threshold a resolution of 2
+/// episodes and keeps the suite's simulated time to minutes.
+const EPISODES_PER_SEGMENT: u32 = 40;
+const SEED: u64 = 2024;
+/// The climb found with the probe (tests/sim_probe.rs): spin counter-clockwise so the sphere
+/// moves to the belly's right edge and the robot tilts onto its left track, then drive the left
+/// track only (action 7) over the sphere, then straight to the goal.
+const CLIMB_SCRIPT: &str = "3x8,7x40,0x150";
+/// D3 starts the climb script is tried from.
+const CLIMB_P_M: [f32; 3] = [-0.004, 0.0, 0.004];
+
+fn report_path() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../target/reports/sim.json"))
+}
+
+static REPORT_LOCK: Mutex<()> = Mutex::new(());
+
+/// Merges `value` under `key` into sim.json (tests in this binary run in parallel).
+fn record(key: &str, value: Value) {
+    let _guard = REPORT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let path = report_path();
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    let mut doc = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .filter(Value::is_object)
+        .unwrap_or_else(|| json!({}));
+    doc[key] = value;
+    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap() + "\n").unwrap();
+}
+
+fn baseline_report(baseline: Baseline) -> EvalReport {
+    let factory = move |_: Segment, seed: u64| baseline.controller(seed);
+    let outcomes = run_episodes(&Scenario::default(), &Segment::ALL, EPISODES_PER_SEGMENT, SEED, &factory).unwrap();
+    EvalReport::from_outcomes(&Segment::ALL, &outcomes)
+}
+
+fn rate(reached: u32, episodes: u32) -> f64 {
+    reached as f64 / episodes as f64
+}
+
+#[test]
+fn forward_only_fails_in_d3() {
+    let report = baseline_report(Baseline::Forward);
+    println!("forward:\n{}", report.table());
+    record("forward", serde_json::to_value(&report).unwrap());
+    let d3 = report.segments.iter().find(|s| s.segment == "D3").unwrap();
+    assert!(rate(d3.reached, d3.episodes) <= 0.05, "forward-only reached the goal in {}/{} D3 starts", d3.reached, d3.episodes);
+}
+
+#[test]
+fn random_rarely_reaches_the_goal() {
+    let report = baseline_report(Baseline::Random);
+    println!("random:\n{}", report.table());
+    record("random", serde_json::to_value(&report).unwrap());
+    for s in &report.segments {
+        assert!(rate(s.reached, s.episodes) <= 0.05, "random reached the goal in {}/{} {} starts", s.reached, s.episodes, s.segment);
+    }
+}
+
+#[test]
+fn a_climb_over_the_sphere_is_possible_from_d3() {
+    let mut env = Env::new(Scenario::default()).unwrap();
+    let mut results = Vec::new();
+    for p in CLIMB_P_M {
+        let mut script = OpenLoop::parse(CLIMB_SCRIPT).unwrap();
+        let frames = record_episode(&mut env, &mut script, 0, Start::EntryP(p));
+        let last = frames.last().unwrap().info;
+        let max_roll = frames.iter().map(|f| f.info.robot.roll_rad.abs()).fold(0.0, f32::max);
+        results.push(json!({"entry_p_m": p, "end": format!("{:?}", last.end), "went_over": last.went_over, "steps": last.step, "max_abs_roll_rad": max_roll}));
+        println!("climb from p = {p:+.3}: {:?} after {} steps, went over {}, max |roll| {max_roll:.2}", last.end, last.step, last.went_over);
+        assert!(last.reached_goal() && last.went_over, "the climb script from p = {p} ended {:?}, went over {}", last.end, last.went_over);
+        assert!(max_roll > 0.1, "the climb should tilt the robot onto one track (max |roll| {max_roll})");
+    }
+    record("climb", json!({"script": CLIMB_SCRIPT, "starts": results}));
+}
+
+/// A world with the robot flat on the ground and the sphere far away.
+fn flat_world() -> (Scenario, SimWorld) {
+    let mut scenario = Scenario::default();
+    scenario.task.start_z_m = scenario.robot.origin_height_m + 0.001;
+    scenario.task.start_pitch_rad = 0.0;
+    let world = SimWorld::new(&scenario, SpherePlacement::At(Vector::new(0.0, 5.0, scenario.sphere.radius_m))).unwrap();
+    (scenario, world)
+}
+
+/// Settles, then drives `action` for `seconds` and returns (forward speed, yaw rate) averaged
+/// over the second half.
+fn drive_on_flat(action: Action, seconds: f32) -> (f32, f32) {
+    let (_, mut world) = flat_world();
+    for _ in 0..50 {
+        world.step(Action::Stop.track_command());
+    }
+    let steps = (seconds / world.dt_s()) as usize;
+    let (mut start_pos, mut start_yaw, mut start_t) = (Vector::ZERO, 0.0, 0.0);
+    let mut yaw_unwrapped = 0.0f32;
+    let mut last_yaw = world.robot_state().roll_pitch_yaw_rad().2;
+    for i in 0..steps {
+        world.step(action.track_command());
+        let yaw = world.robot_state().roll_pitch_yaw_rad().2;
+        let mut d = yaw - last_yaw;
+        d -= std::f32::consts::TAU * (d / std::f32::consts::TAU).round();
+        yaw_unwrapped += d;
+        last_yaw = yaw;
+        if i == steps / 2 {
+            (start_pos, start_yaw, start_t) = (world.robot_state().position_m, yaw_unwrapped, world.time_s());
+        }
+    }
+    let s = world.robot_state();
+    let dt = world.time_s() - start_t;
+    let forward = (*&s.rotation * Vector::X).with_z(0.0).normalize();
+    ((s.position_m - start_pos).dot(forward) / dt, (yaw_unwrapped - start_yaw) / dt)
+}
+
+#[test]
+fn flat_ground_kinematics_match_ideal_tracks() {
+    let scenario = Scenario::default();
+    let r = &scenario.robot;
+    let belt_m_s = TRACK_SPEED_RAD_S * r.sprocket_radius_m;
+    let track_separation_m = r.belly_width_m + r.track_width_m;
+    let ideal_spin_rad_s = 2.0 * belt_m_s / track_separation_m;
+    let (straight_m_s, straight_yaw) = drive_on_flat(Action::Forward, 3.0);
+    let (back_m_s, _) = drive_on_flat(Action::Backward, 3.0);
+    let (_, spin_ccw) = drive_on_flat(Action::SpinCcw, 3.0);
+    let (_, spin_cw) = drive_on_flat(Action::SpinCw, 3.0);
+    let (pivot_m_s, pivot_yaw) = drive_on_flat(Action::LeftForward, 3.0);
+    let straight_ratio = straight_m_s / belt_m_s;
+    let spin_ratio = spin_ccw / ideal_spin_rad_s;
+    println!("straight {straight_m_s:.4} m/s (ideal {belt_m_s:.3}, ratio {straight_ratio:.3}), yaw drift {straight_yaw:.4} rad/s");
+    println!("backward {back_m_s:.4} m/s; spin ccw {spin_ccw:.3} cw {spin_cw:.3} rad/s (ideal {ideal_spin_rad_s:.3}, ratio {spin_ratio:.3})");
+    println!("pivot on the right track (action 7): {pivot_m_s:.4} m/s, {pivot_yaw:.3} rad/s");
+    record(
+        "kinematics",
+        json!({
+            "belt_speed_m_s": belt_m_s,
+            "straight_m_s": straight_m_s, "straight_ratio": straight_ratio, "straight_yaw_drift_rad_s": straight_yaw,
+            "backward_m_s": back_m_s,
+            "ideal_spin_rad_s": ideal_spin_rad_s, "spin_ccw_rad_s": spin_ccw, "spin_cw_rad_s": spin_cw, "spin_ratio": spin_ratio,
+            "pivot_action7_m_s": pivot_m_s, "pivot_action7_rad_s": pivot_yaw,
+        }),
+    );
+    // Straight: belts do not slip on flat ground, 5% covers the contact solver's creep.
+    assert!((straight_ratio - 1.0).abs() < 0.05, "straight speed ratio {straight_ratio}");
+    assert!((back_m_s / belt_m_s + 1.0).abs() < 0.05, "backward speed {back_m_s}");
+    assert!(straight_yaw.abs() < 0.01, "straight driving turns at {straight_yaw} rad/s");
+    // Skid steering turns slower than the no-slip ideal: the track ends scrub sideways. The band
+    // is what this model shows (about 0.25, as the PLATFORM.md probe saw) with room either way, and both directions agree.
+    assert!((0.15..=0.45).contains(&spin_ratio), "spin ratio {spin_ratio}");
+    assert!((spin_ccw + spin_cw).abs() < 0.02 * ideal_spin_rad_s, "spin directions differ: {spin_ccw} vs {spin_cw}");
+    // Action 7 (left forward): turns clockwise and moves forward at about half the belt speed.
+    assert!(pivot_yaw < 0.0 && pivot_m_s > 0.2 * belt_m_s && pivot_m_s < 0.7 * belt_m_s, "pivot {pivot_m_s} m/s {pivot_yaw} rad/s");
+}
+
+#[test]
+fn the_sphere_neither_tunnels_nor_sinks() {
+    let scenario = Scenario::default();
+    let radius = scenario.sphere.radius_m;
+    let mut env = Env::new(scenario).unwrap();
+    let (mut deepest_m, mut lowest_m) = (0.0f32, f32::MAX);
+    for segment in Segment::ALL {
+        for (baseline, episode) in [(Baseline::Forward, 0), (Baseline::Random, 1), (Baseline::Random, 2)] {
+            let seed = episode_seed(SEED, segment, episode);
+            let mut c = baseline.controller(seed);
+            c.reset();
+            let mut obs = env.reset(seed, Start::Segment(segment));
+            loop {
+                let r = env.step(c.act(&obs));
+                obs = r.observation;
+                deepest_m = deepest_m.max(env.world().sphere_penetration_m());
+                lowest_m = lowest_m.min(r.info.sphere_position_m[2]);
+                // Tunnelling: the sphere's centre inside the robot's hull, between belly and top.
+                let s = env.robot_state().to_robot_frame(Vector::from_array(r.info.sphere_position_m));
+                let robot = &env.scenario().robot;
+                let inside = s.x.abs() < robot.belly_length_m / 2.0
+                    && s.y.abs() < robot.total_width_m() / 2.0
+                    && s.z > robot.belly_gap_m - robot.origin_height_m;
+                assert!(!inside, "sphere centre inside the robot at step {} of {segment}: {s:?}", r.info.step);
+                if r.done {
+                    break;
+                }
+            }
+        }
+    }
+    println!("deepest sphere contact overlap {:.4} m, lowest sphere centre {:.4} m (radius {radius})", deepest_m, lowest_m);
+    record("contacts", json!({"deepest_sphere_overlap_m": deepest_m, "lowest_sphere_centre_m": lowest_m, "sphere_radius_m": radius}));
+    assert!(deepest_m < 0.003, "the sphere overlaps a collider by {deepest_m} m");
+    assert!(lowest_m > radius - 0.003, "the sphere sank to {lowest_m} m");
+}
+
+/// Every observation and sphere position of `episodes` random-baseline episodes, as bits.
+fn trajectories_on(threads: usize, episodes: u32) -> Vec<Vec<u32>> {
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        (0..episodes)
+            .into_par_iter()
+            .map(|e| {
+                let segment = Segment::ALL[e as usize % 5];
+                let seed = episode_seed(SEED, segment, e);
+                let mut env = Env::new(Scenario::default()).unwrap();
+                let mut c = Baseline::Random.controller(seed);
+                let frames = record_episode(&mut env, c.as_mut(), seed, Start::Segment(segment));
+                frames
+                    .iter()
+                    .flat_map(|f| f.observation.to_array().into_iter().chain(f.info.sphere_position_m).map(f32::to_bits).collect::<Vec<_>>())
+                    .collect()
+            })
+            .collect()
+    })
+}
+
+#[test]
+fn same_seed_same_trajectory_on_one_and_two_threads() {
+    let one = trajectories_on(1, 6);
+    let two = trajectories_on(2, 6);
+    let again = trajectories_on(2, 6);
+    assert_eq!(one, two, "1 and 2 threads differ");
+    assert_eq!(two, again, "two runs on 2 threads differ");
+    assert!(one.iter().all(|t| t.len() > 14), "every episode ran");
+    record("determinism", json!({"episodes": one.len(), "bit_identical_1_vs_2_threads": true}));
+}

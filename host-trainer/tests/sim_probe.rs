@@ -1,0 +1,113 @@
+//! Probe for tuning the model (not part of the suite): prints what an action script does from a
+//! given p. Run with
+//! `PROBE_SCRIPT=3x20,7x150 PROBE_P=0.0 cargo test --release -p host-trainer --test sim_probe -- --ignored --nocapture`.
+
+use host_trainer::baseline::OpenLoop;
+use host_trainer::env::{Env, Start};
+use host_trainer::eval::Controller;
+use host_trainer::scenario::Scenario;
+
+#[test]
+#[ignore = "tuning probe, prints only"]
+fn probe_script() {
+    let script = std::env::var("PROBE_SCRIPT").unwrap_or_else(|_| "0x200".into());
+    let p: f32 = std::env::var("PROBE_P").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0);
+    let every: u32 = std::env::var("PROBE_EVERY").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
+    let scenario = match std::env::var("PROBE_SCENARIO") {
+        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
+        Err(_) => Scenario::default(),
+    };
+    let mut env = Env::new(scenario).expect("scenario");
+    let mut c = OpenLoop::parse(&script).expect("script");
+    c.reset();
+    let mut obs = env.reset(0, Start::EntryP(p));
+    let s0 = env.sphere_position_m();
+    println!("start: robot x {:.3} z {:.3} pitch {:.3}; sphere {:.3} {:.3} {:.3}", obs.x_m, obs.z_m, obs.pitch_rad, s0[0], s0[1], s0[2]);
+    loop {
+        let a = c.act(&obs);
+        let r = env.step(a);
+        obs = r.observation;
+        let i = r.info;
+        if i.step % every == 0 || r.done {
+            let sr = env.robot_state().to_robot_frame(rapier3d::math::Vector::from_array(i.sphere_position_m));
+            println!(
+                "{:4} a{} x {:+.3} y {:+.3} z {:.3} roll {:+.3} pitch {:+.3} yaw {:+.3} vx {:+.3} | sphere {:+.3} {:+.3} {:.3} in robot {:+.3} {:+.3} {:+.3} over {}",
+                i.step, a.index(), obs.x_m, obs.y_m, obs.z_m, obs.roll_rad, obs.pitch_rad, obs.yaw_rad, obs.vx_m_s,
+                i.sphere_position_m[0], i.sphere_position_m[1], i.sphere_position_m[2], sr.x, sr.y, sr.z, i.went_over
+            );
+        }
+        if r.done {
+            println!("end {:?} went_over {} steps {}", i.end, i.went_over, i.step);
+            break;
+        }
+    }
+}
+
+/// Grid search over the model parameters that decide "over or around" (PLATFORM.md section 4):
+/// belly gap, centre of mass, belly friction, rolling resistance. For each variant: how often
+/// forward-only reaches the goal from D3 starts, and how often turn-then-drive scripts reach it
+/// going over. PROBE_GAPS, PROBE_COMS, PROBE_BELLIES, PROBE_DAMPINGS: comma-separated values.
+#[test]
+#[ignore = "tuning search, prints only"]
+fn search_over_or_around() {
+    use rayon::prelude::*;
+    let list = |name: &str, default: &str| -> Vec<f32> {
+        std::env::var(name).unwrap_or_else(|_| default.into()).split(',').map(|v| v.trim().parse().expect("number")).collect()
+    };
+    let (gaps, coms, bellies, dampings) =
+        (list("PROBE_GAPS", "0.03,0.035,0.04"), list("PROBE_COMS", "0.0,0.03,0.05"), list("PROBE_BELLIES", "0.3,0.6,0.85"), list("PROBE_DAMPINGS", "1,3,6"));
+    let forward_ps = [-0.012f32, -0.006, 0.002, 0.006, 0.012];
+    let climb_ps = [0.0f32, 0.006];
+    let scripts = ["3x4,7x40,0x200", "3x8,7x40,0x200", "3x12,7x40,0x200", "3x8,0x200", "3x12,0x200", "3x16,0x200"];
+    let mut variants = Vec::new();
+    for &g in &gaps {
+        for &c in &coms {
+            for &b in &bellies {
+                for &d in &dampings {
+                    variants.push((g, c, b, d));
+                }
+            }
+        }
+    }
+    let lines: Vec<String> = variants
+        .par_iter()
+        .map(|&(gap, com, belly, damping)| {
+            let mut s = Scenario::default();
+            s.robot.belly_gap_m = gap;
+            s.robot.com_x_m = com;
+            s.robot.belly_friction = belly;
+            s.sphere.rolling_damping_per_s = damping;
+            let Ok(mut env) = Env::new(s) else { return format!("gap {gap} com {com} belly {belly} damp {damping}: no start") };
+            let mut run = |script: &str, p: f32| {
+                let mut c = OpenLoop::parse(script).unwrap();
+                let mut obs = env.reset(0, Start::EntryP(p));
+                loop {
+                    let r = env.step(c.act(&obs));
+                    obs = r.observation;
+                    if r.done {
+                        return (r.info.reached_goal(), r.info.went_over);
+                    }
+                }
+            };
+            let forward_goals = forward_ps.iter().filter(|&&p| run("0x200", p).0).count();
+            let mut over = 0;
+            let mut around = 0;
+            let mut best = Vec::new();
+            for sc in scripts {
+                let results: Vec<(bool, bool)> = climb_ps.iter().map(|&p| run(sc, p)).collect();
+                over += results.iter().filter(|r| r.0 && r.1).count();
+                around += results.iter().filter(|r| r.0 && !r.1).count();
+                if results.iter().all(|r| r.0 && r.1) {
+                    best.push(sc);
+                }
+            }
+            format!(
+                "gap {gap} com {com:+} belly {belly} damp {damping}: forward goals {forward_goals}/{} | climbs over {over} around {around} of {} | all-p over: {}",
+                forward_ps.len(), scripts.len() * climb_ps.len(), best.join(" ")
+            )
+        })
+        .collect();
+    for l in lines {
+        println!("{l}");
+    }
+}

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# host-trainer simulation (issue 3): unit tests, the fidelity suite (figures written to
+# target/reports/sim.json), and smoke runs of eval, replay and bench. Release builds: the
+# physics is about 30x slower in debug. The DQN tests run in 35-dqn.sh.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+# replay's picture labels use DejaVu Sans.
+scripts/need apt fonts-dejavu-core
+
+cargo test --release -p host-trainer --lib -- --skip dqn::
+cargo test --release -p host-trainer --test sim_fidelity -- --test-threads 2
+
+out=target/reports/sim-smoke
+mkdir -p "$out"
+run() { cargo run --release -q -p host-trainer -- "$@"; }
+run eval --baseline forward --episodes-per-segment 4 --seed 1 --json "$out/eval-forward.json"
+python3 - "$out/eval-forward.json" <<'PY'
+import json, sys
+doc = json.load(open(sys.argv[1]))
+segments = [s["segment"] for s in doc["segments"]]
+assert segments == ["D1", "D2", "D3", "D4", "D5"], segments
+for s in doc["segments"]:
+    assert set(s) == {"segment", "episodes", "reached", "went_over", "median_steps_reached", "mean_return"}, s
+    assert s["episodes"] == 4 and 0 <= s["went_over"] <= s["episodes"] and 0 <= s["reached"] <= s["episodes"], s
+PY
+run replay --baseline forward --segment D3 --seed 1 --out "$out/replay-forward"
+run replay --script 3x8,7x40,0x150 --entry-p 0 --out "$out/replay-climb"
+for f in trajectory.csv top_view.png side_view.png actions.png; do
+    test -s "$out/replay-forward/$f" && test -s "$out/replay-climb/$f"
+done
+grep -q ',true$' "$out/replay-climb/trajectory.csv" || { echo "30-sim: the climb replay never went over" >&2; exit 1; }
+# A bad scenario must be refused with the key named.
+printf '[sphere]\nradius_m = -1.0\n' >"$out/bad.toml"
+if run eval --baseline stop --episodes-per-segment 1 --scenario "$out/bad.toml" 2>"$out/bad.err"; then
+    echo "30-sim: a negative sphere radius was accepted" >&2; exit 1
+fi
+grep -q "sphere.radius_m" "$out/bad.err"
+run bench --episodes-per-segment 2 --json "$out/bench.json"
