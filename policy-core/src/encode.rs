@@ -4,7 +4,7 @@ use alloc::vec::Vec;
 
 use crate::network::Network;
 use crate::observation::OBS_LEN;
-use crate::weights::{Body, FORMAT_VERSION, LayerBody, MAGIC, MAX_LAYERS, Precision, WeightsError, encode_body};
+use crate::weights::{Blob, Body, FORMAT_VERSION, LayerBody, MAGIC, MAX_LAYERS, Precision, WeightsError, encode_body};
 
 /// A dense layer in f32, weights output-major: `weights[j * d_in + i]`.
 #[derive(Debug, Clone, PartialEq)]
@@ -89,10 +89,10 @@ impl FileParts<'_> {
             let body = LayerBody {
                 d_in: narrow(l.d_in),
                 d_out: narrow(l.d_out),
-                weights: &l.weights,
-                bias: &l.bias,
-                multiplier: &l.multiplier,
-                shift: &l.shift,
+                weights: Blob::new(&l.weights),
+                bias: Blob::new(&l.bias),
+                multiplier: Blob::new(&l.multiplier),
+                shift: Blob::new(&l.shift),
             };
             let _ = layers.push(body);
         }
@@ -102,8 +102,8 @@ impl FileParts<'_> {
             precision: self.precision,
             obs_len: OBS_LEN as u16,
             stack_len: narrow(self.network.stack_len),
-            input_offset: &offset,
-            input_scale: &scale,
+            input_offset: Blob::new(&offset),
+            input_scale: Blob::new(&scale),
             input_quant_scale: self.input_quant_scale,
             output_scale: self.output_scale,
             layers,

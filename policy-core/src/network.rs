@@ -78,8 +78,9 @@ impl<'a> Network<'a> {
         if obs_len != OBS_LEN || obs_len * stack_len != d_in {
             return Err(WeightsError::InputShape { obs_len, stack_len, d_in });
         }
-        check_f32_blob(body.input_offset, d_in, None, Field::InputOffset)?;
-        check_f32_blob(body.input_scale, d_in, None, Field::InputScale)?;
+        let (input_offset, input_scale) = (body.input_offset.checked()?, body.input_scale.checked()?);
+        check_f32_blob(input_offset, d_in, None, Field::InputOffset)?;
+        check_f32_blob(input_scale, d_in, None, Field::InputScale)?;
         let int8 = body.precision == Precision::Int8;
         for (value, field) in [(body.input_quant_scale, Field::InputQuantScale), (body.output_scale, Field::OutputScale)] {
             if !value.is_finite() {
@@ -102,6 +103,14 @@ impl<'a> Network<'a> {
                 }
             }
             let layer = Some(l);
+            let raw = Layer {
+                d_in,
+                d_out,
+                weights: raw.weights.checked()?,
+                bias: raw.bias.checked()?,
+                multiplier: raw.multiplier.checked()?,
+                shift: raw.shift.checked()?,
+            };
             if int8 {
                 check_len(raw.weights, d_in * d_out, layer, Field::Weights)?;
                 check_len(raw.bias, d_out * 4, layer, Field::Bias)?;
@@ -121,9 +130,8 @@ impl<'a> Network<'a> {
                 check_len(raw.multiplier, 0, layer, Field::Multiplier)?;
                 check_len(raw.shift, 0, layer, Field::Shift)?;
             }
-            let view = Layer { d_in, d_out, weights: raw.weights, bias: raw.bias, multiplier: raw.multiplier, shift: raw.shift };
             // Capacity equals the body's, so this cannot overflow.
-            let _ = layers.push(view);
+            let _ = layers.push(raw);
             previous_d_out = d_out;
         }
         if previous_d_out != N_ACTIONS {
@@ -132,8 +140,8 @@ impl<'a> Network<'a> {
         Ok(Network {
             precision: body.precision,
             stack_len,
-            input_offset: body.input_offset,
-            input_scale: body.input_scale,
+            input_offset,
+            input_scale,
             input_quant_scale: body.input_quant_scale,
             output_scale: body.output_scale,
             layers,
@@ -334,5 +342,34 @@ mod tests {
         }
         let naive: f64 = x.iter().zip(&w).map(|(&a, &b)| a as f64 * b as f64).sum();
         assert!((dot_f32(&row, &x) as f64 - naive).abs() < 1e-5);
+    }
+}
+
+#[cfg(all(test, feature = "alloc"))]
+mod alignment_tests {
+    use super::*;
+    use crate::encode::{DenseLayer, FloatNetwork};
+    use alloc::vec;
+
+    #[test]
+    fn every_blob_starts_word_aligned_in_the_file() {
+        let sizes = [OBS_LEN * 10, 7, 5, N_ACTIONS];
+        let layers = sizes
+            .windows(2)
+            .map(|w| DenseLayer { d_in: w[0], d_out: w[1], weights: vec![0.25; w[0] * w[1]], bias: vec![0.5; w[1]] })
+            .collect();
+        let net = FloatNetwork { stack_len: 10, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
+        let calibration = [vec![1.0f32; sizes[0]]];
+        for bytes in [net.encode().unwrap(), net.quantise(&calibration).unwrap()] {
+            let decoded = Network::from_bytes(&bytes).unwrap();
+            let offset = |blob: &[u8]| (blob.as_ptr() as usize - bytes.as_ptr() as usize) % weights::BLOB_ALIGN;
+            assert_eq!(offset(decoded.input_offset), 0);
+            assert_eq!(offset(decoded.input_scale), 0);
+            for layer in decoded.layers() {
+                for blob in [layer.weights, layer.bias, layer.multiplier, layer.shift] {
+                    assert_eq!(offset(blob), 0, "{layer:?}");
+                }
+            }
+        }
     }
 }

@@ -44,9 +44,9 @@ pub(crate) struct Body<'a> {
     pub stack_len: u16,
     /// f32 per input: normalised = (raw - offset) * scale.
     #[serde(borrow)]
-    pub input_offset: &'a [u8],
+    pub input_offset: Blob<'a>,
     #[serde(borrow)]
-    pub input_scale: &'a [u8],
+    pub input_scale: Blob<'a>,
     /// Int8: quantised input = round(normalised * input_quant_scale). F32: 1.
     pub input_quant_scale: f32,
     /// Int8: Q-value per unit of the last layer's integer output. F32: 1.
@@ -61,16 +61,43 @@ pub(crate) struct LayerBody<'a> {
     pub d_out: u16,
     /// F32: f32 x d_out x d_in. Int8: i8 x d_out x d_in.
     #[serde(borrow)]
-    pub weights: &'a [u8],
+    pub weights: Blob<'a>,
     /// F32: f32 x d_out. Int8: i32 x d_out, in units of the accumulator.
     #[serde(borrow)]
-    pub bias: &'a [u8],
+    pub bias: Blob<'a>,
     /// Int8 only: i32 x d_out, requantisation multiplier in [2^30, 2^31).
     #[serde(borrow)]
-    pub multiplier: &'a [u8],
+    pub multiplier: Blob<'a>,
     /// Int8 only: u8 x d_out, requantisation right shift in [1, 62].
     #[serde(borrow)]
-    pub shift: &'a [u8],
+    pub shift: Blob<'a>,
+}
+
+/// Word alignment of every blob's data, counted from the start of the file.
+pub const BLOB_ALIGN: usize = 4;
+
+/// A byte array whose data starts on a `BLOB_ALIGN` boundary of the file: 0 to 3 zero bytes of
+/// padding come first. A file loaded at a word-aligned address (any heap buffer; an aligned
+/// static on a microcontroller) then lets f32 kernels use word and multi-word loads.
+#[derive(Clone, Copy, Serialize, Deserialize)]
+pub(crate) struct Blob<'a> {
+    #[serde(borrow)]
+    pub pad: &'a [u8],
+    #[serde(borrow)]
+    pub data: &'a [u8],
+}
+
+impl<'a> Blob<'a> {
+    /// Unpadded: the encoder pads by position when it writes the file.
+    #[cfg(feature = "alloc")]
+    pub fn new(data: &'a [u8]) -> Self {
+        Blob { pad: &[], data }
+    }
+
+    /// The data, if the padding is what the encoder writes.
+    pub fn checked(self) -> Result<&'a [u8], WeightsError> {
+        if self.pad.len() < BLOB_ALIGN && self.pad.iter().all(|&b| b == 0) { Ok(self.data) } else { Err(WeightsError::Malformed) }
+    }
 }
 
 /// Which part of a weights file an error is about.
@@ -188,14 +215,47 @@ pub(crate) fn decode_body(bytes: &[u8]) -> Result<Body<'_>, WeightsError> {
     Ok(decoded)
 }
 
-/// Appends the CRC that `decode_body` checks.
+/// Writes the body field by field in postcard's encoding (a struct is its fields in order), so
+/// each blob's padding can be chosen from its position; then appends the CRC `decode_body` checks.
 #[cfg(feature = "alloc")]
 pub(crate) fn encode_body(body: &Body<'_>) -> alloc::vec::Vec<u8> {
-    // Serialising plain slices and numbers into a Vec cannot fail.
-    let mut bytes = postcard::to_allocvec(body).unwrap_or_default();
-    let crc = CRC.checksum(&bytes);
-    bytes.extend_from_slice(&crc.to_le_bytes());
-    bytes
+    struct Writer(alloc::vec::Vec<u8>);
+    impl Writer {
+        fn put<T: Serialize + ?Sized>(&mut self, value: &T) {
+            // Serialising numbers and byte slices into a Vec cannot fail.
+            if let Ok(bytes) = postcard::to_allocvec(value) {
+                self.0.extend_from_slice(&bytes);
+            }
+        }
+        fn blob(&mut self, blob: &Blob<'_>) {
+            let len_prefix = postcard::to_allocvec(&blob.data.len()).map(|v| v.len()).unwrap_or(1);
+            // One byte of pad length (0..=3), the pad, the data length, then the data.
+            let pad = (BLOB_ALIGN - (self.0.len() + 1 + len_prefix) % BLOB_ALIGN) % BLOB_ALIGN;
+            self.put(&[0u8; BLOB_ALIGN][..pad]);
+            self.put(blob.data);
+        }
+    }
+    let mut w = Writer(alloc::vec::Vec::new());
+    w.put(&body.magic);
+    w.put(&body.version);
+    w.put(&body.precision);
+    w.put(&body.obs_len);
+    w.put(&body.stack_len);
+    w.blob(&body.input_offset);
+    w.blob(&body.input_scale);
+    w.put(&body.input_quant_scale);
+    w.put(&body.output_scale);
+    w.put(&body.layers.len());
+    for layer in &body.layers {
+        w.put(&layer.d_in);
+        w.put(&layer.d_out);
+        for blob in [&layer.weights, &layer.bias, &layer.multiplier, &layer.shift] {
+            w.blob(blob);
+        }
+    }
+    let crc = CRC.checksum(&w.0);
+    w.0.extend_from_slice(&crc.to_le_bytes());
+    w.0
 }
 
 pub(crate) fn f32_at(blob: &[u8], index: usize) -> f32 {
