@@ -51,7 +51,11 @@ fn main() {
     println!("cargo:rerun-if-env-changed={WEIGHTS_ENV}");
     println!("cargo:rerun-if-env-changed={GOLDEN_ENV}");
     for p in [Precision::F32, Precision::Int8] {
-        println!("cargo:rerun-if-changed={}", repo_root.join(fixtures::shipped_weights_path(p)).display());
+        // Watching a missing file reruns this script on every build: watch the nearest folder
+        // that exists, so the shipped policy is still noticed when it appears.
+        let shipped = repo_root.join(fixtures::shipped_weights_path(p));
+        let watched = shipped.ancestors().find(|a| a.exists()).unwrap_or(&repo_root);
+        println!("cargo:rerun-if-changed={}", watched.display());
     }
     for var in [WEIGHTS_ENV, GOLDEN_ENV] {
         if let Some(path) = std::env::var_os(var).filter(|p| !p.is_empty()) {

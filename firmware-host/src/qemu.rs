@@ -68,6 +68,12 @@ pub fn image_path(board: Board, precision: Precision, binary: &str) -> PathBuf {
         .join(binary)
 }
 
+/// Builds every image with `firmware/build.sh all` (a no-op in seconds when they are up to date).
+pub fn build_images() -> Result<(), QemuError> {
+    let status = Command::new(repo_root().join("firmware/build.sh")).arg("all").status().map_err(QemuError::Spawn)?;
+    if status.success() { Ok(()) } else { Err(QemuError::Build(status)) }
+}
+
 fn runner(elf: &Path, serial: &str) -> Command {
     let mut command = Command::new(repo_root().join("firmware/qemu-run.sh"));
     command
@@ -81,6 +87,8 @@ fn runner(elf: &Path, serial: &str) -> Command {
 pub enum QemuError {
     #[error("{0} does not exist: build it with firmware/build.sh")]
     MissingImage(PathBuf),
+    #[error("firmware/build.sh all failed ({0})")]
+    Build(std::process::ExitStatus),
     #[error("starting QEMU: {0}")]
     Spawn(std::io::Error),
     #[error("QEMU still running after {0:?}; killed")]

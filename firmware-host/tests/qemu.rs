@@ -1,6 +1,7 @@
 //! The firmware images in QEMU: self-tests against the host's golden actions (with the
 //! measurements written to target/reports/firmware.json), and the serial link under bad frames.
-//! Build the images first: `firmware/build.sh all`.
+//! The images are (re)built once per run with `firmware/build.sh all`, so the tests always run
+//! the current code.
 
 use std::path::Path;
 use std::time::Duration;
@@ -8,7 +9,7 @@ use std::time::Duration;
 use firmware_host::client::ClientError;
 use firmware_host::fixtures::{select_weights, synthetic_observations};
 use firmware_host::image::image_size;
-use firmware_host::qemu::{Board, QemuLink, image_path, precision_name, repo_root, run_selftest};
+use firmware_host::qemu::{Board, QemuLink, build_images, image_path, precision_name, repo_root, run_selftest};
 use policy_core::link::{self, FrameError, Reply};
 use policy_core::{Network, Policy, Precision, STACK_LEN};
 
@@ -16,6 +17,14 @@ const SELFTEST_TIMEOUT: Duration = Duration::from_secs(120);
 /// The nRF51822 budget for the int8 image: room to spare on a 256 KB / 16 KB part.
 const NRF51_FLASH_BUDGET_BYTES: u64 = 96 * 1024;
 const NRF51_RAM_BUDGET_BYTES: u64 = 8 * 1024;
+
+/// Builds the images once for all tests of this run.
+fn build_once() {
+    static BUILT: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    if let Err(e) = BUILT.get_or_init(|| build_images().map_err(|e| e.to_string())) {
+        panic!("{e}");
+    }
+}
 
 fn images() -> Vec<(Board, Precision)> {
     Board::ALL
@@ -26,6 +35,7 @@ fn images() -> Vec<(Board, Precision)> {
 
 #[test]
 fn selftests_match_the_host_and_report_measurements() {
+    build_once();
     let mut report = Vec::new();
     for (board, precision) in images() {
         let name = format!("{}-{}", board.name(), precision_name(precision));
@@ -182,6 +192,7 @@ fn cobs_encode(data: &[u8], out: &mut [u8]) -> usize {
 }
 
 fn link_survives_bad_frames(board: Board, precision: Precision) {
+    build_once();
     let name = format!("{}-{}", board.name(), precision_name(precision));
     let weights = select_weights(&repo_root(), precision).unwrap();
     let mut host = Policy::<STACK_LEN>::from_bytes(&weights.bytes).unwrap();
