@@ -56,27 +56,38 @@ fn search_over_or_around() {
     };
     let (gaps, coms, bellies, dampings) =
         (list("PROBE_GAPS", "0.03,0.035,0.04"), list("PROBE_COMS", "0.0,0.03,0.05"), list("PROBE_BELLIES", "0.3,0.6,0.85"), list("PROBE_DAMPINGS", "1,3,6"));
-    let forward_ps = [-0.012f32, -0.006, 0.002, 0.006, 0.012];
+    let forward_ps = [-0.012f32, -0.009, -0.006, -0.003, 0.001, 0.003, 0.006, 0.009, 0.012];
     let climb_ps = [0.0f32, 0.006];
-    let scripts = ["3x4,7x40,0x200", "3x8,7x40,0x200", "3x12,7x40,0x200", "3x8,0x200", "3x12,0x200", "3x16,0x200"];
+    let scripts: Vec<String> = std::env::var("PROBE_SCRIPTS")
+        .unwrap_or_else(|_| "3x4,7x40,0x200;3x8,7x40,0x200;3x12,7x40,0x200;3x8,0x200;3x12,0x200;3x16,0x200".into())
+        .split(';')
+        .map(str::to_string)
+        .collect();
+    let com_zs = list("PROBE_COM_ZS", "-0.067");
     let mut variants = Vec::new();
     for &g in &gaps {
         for &c in &coms {
             for &b in &bellies {
                 for &d in &dampings {
-                    variants.push((g, c, b, d));
+                    for &z in &com_zs {
+                        variants.push((g, c, b, d, z));
+                    }
                 }
             }
         }
     }
     let lines: Vec<String> = variants
         .par_iter()
-        .map(|&(gap, com, belly, damping)| {
+        .map(|&(gap, com, belly, damping, com_z)| {
             let mut s = Scenario::default();
+            s.robot.com_z_m = com_z;
             s.robot.belly_gap_m = gap;
             s.robot.com_x_m = com;
             s.robot.belly_friction = belly;
             s.sphere.rolling_damping_per_s = damping;
+            if let Ok(f) = std::env::var("PROBE_SPHERE_FRICTION") {
+                s.sphere.friction = f.parse().expect("number");
+            }
             let Ok(mut env) = Env::new(s) else { return format!("gap {gap} com {com} belly {belly} damp {damping}: no start") };
             let mut run = |script: &str, p: f32| {
                 let mut c = OpenLoop::parse(script).unwrap();
@@ -93,21 +104,56 @@ fn search_over_or_around() {
             let mut over = 0;
             let mut around = 0;
             let mut best = Vec::new();
-            for sc in scripts {
+            for sc in &scripts {
                 let results: Vec<(bool, bool)> = climb_ps.iter().map(|&p| run(sc, p)).collect();
                 over += results.iter().filter(|r| r.0 && r.1).count();
                 around += results.iter().filter(|r| r.0 && !r.1).count();
-                if results.iter().all(|r| r.0 && r.1) {
-                    best.push(sc);
+                if results.iter().any(|r| r.0 && r.1) {
+                    best.push(sc.as_str());
                 }
             }
             format!(
-                "gap {gap} com {com:+} belly {belly} damp {damping}: forward goals {forward_goals}/{} | climbs over {over} around {around} of {} | all-p over: {}",
+                "gap {gap} com {com:+} com_z {com_z} belly {belly} damp {damping}: forward goals {forward_goals}/{} | climbs over {over} around {around} of {} | over at some p: {}",
                 forward_ps.len(), scripts.len() * climb_ps.len(), best.join(" ")
             )
         })
         .collect();
     for l in lines {
         println!("{l}");
+    }
+}
+
+/// Reach rates of a script (PROBE_SCRIPT, default forward-only) over PROBE_N seeded starts per
+/// segment, with PROBE_SCENARIO or the default scenario.
+#[test]
+#[ignore = "tuning statistics, prints only"]
+fn segment_rates() {
+    use host_trainer::env::Segment;
+    use rayon::prelude::*;
+    let script = std::env::var("PROBE_SCRIPT").unwrap_or_else(|_| "0x200".into());
+    let n: u64 = std::env::var("PROBE_N").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let scenario = match std::env::var("PROBE_SCENARIO") {
+        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
+        Err(_) => Scenario::default(),
+    };
+    for segment in Segment::ALL {
+        let results: Vec<(bool, bool)> = (0..n)
+            .into_par_iter()
+            .map(|seed| {
+                let mut env = Env::new(scenario.clone()).unwrap();
+                let mut c = OpenLoop::parse(&script).unwrap();
+                let mut obs = env.reset(seed, Start::Segment(segment));
+                loop {
+                    let r = env.step(c.act(&obs));
+                    obs = r.observation;
+                    if r.done {
+                        return (r.info.reached_goal(), r.info.went_over);
+                    }
+                }
+            })
+            .collect();
+        let goals = results.iter().filter(|r| r.0).count();
+        let over = results.iter().filter(|r| r.0 && r.1).count();
+        println!("{segment} {script}: goal {goals}/{n}, goal and over {over}/{n}");
     }
 }

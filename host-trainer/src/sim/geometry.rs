@@ -23,8 +23,12 @@ pub const BELLY_WIDTH_M: f32 = 0.12;
 /// Belly length; shorter than the tracks so the track ends reach past it.
 pub const BELLY_LENGTH_M: f32 = 0.36;
 /// Belly bottom above the tracks' ground plane. Smaller than the sphere's diameter, so a sphere
-/// under the belly lifts the tracks: that is what makes driving straight fail.
-pub const BELLY_GAP_M: f32 = 0.04;
+/// under the belly lifts the tracks: that is what makes driving straight fail. It also decides
+/// where the start pose rests on the sphere: with 0.03 m the sphere sits under the front of the
+/// belly, 0.12 m ahead of the origin. Tuned with tests/sim_probe.rs: 0.04 m put the sphere under
+/// the centre of mass at the start, the robot toppled sideways and driving straight succeeded in
+/// 95% of D3 starts; 0.02 m left the robot unable to climb over at all (it only went around).
+pub const BELLY_GAP_M: f32 = 0.03;
 /// Height of the body box (belly bottom is at `BELLY_GAP_M`, top at this height).
 pub const BODY_HEIGHT_M: f32 = 0.12;
 /// Robot frame origin above the tracks' ground plane: chosen so that the paper's start pose
@@ -33,15 +37,19 @@ pub const BODY_HEIGHT_M: f32 = 0.12;
 pub const ORIGIN_HEIGHT_M: f32 = 0.117;
 /// Robot mass (SPEC's suggestion).
 pub const ROBOT_MASS_KG: f32 = 3.0;
-/// Centre of mass in the robot frame, forward of the origin.
-pub const COM_X_M: f32 = 0.03;
+/// Centre of mass in the robot frame, forward of the origin: at the middle of the tracks. The
+/// paper's failure is the sphere rolling before the centre of gravity passes the contact point;
+/// a forward centre of mass (+0.03 m, +0.05 m) let straight driving pass it and succeed, a rear
+/// one (-0.02 m) stopped every climb, in the probe's search.
+pub const COM_X_M: f32 = 0.0;
 /// Centre of mass in the robot frame, above the origin (negative: below it, near the tracks'
 /// axles where batteries and motors sit).
 pub const COM_Z_M: f32 = -0.067;
 /// The paper's track friction coefficient.
 pub const TRACK_FRICTION: f32 = 0.85;
-/// Friction of the belly plate (smooth plastic or aluminium).
-pub const BELLY_FRICTION: f32 = 0.5;
+/// Friction of the belly plate on the sphere: as grippy as the tracks (0.85). In the probe's
+/// search 0.85 kept straight driving failing from more D3 starts than 0.3 or 0.6.
+pub const BELLY_FRICTION: f32 = 0.85;
 /// Sprocket speed lag behind its command: a velocity-controlled drive settling in about 0.15 s.
 pub const MOTOR_TIME_CONSTANT_S: f32 = 0.05;
 /// The drive's speed limit; the actions only use `TRACK_SPEED_RAD_S`.
@@ -51,8 +59,10 @@ pub const SPHERE_RADIUS_M: f32 = 0.035;
 pub const SPHERE_DENSITY_KG_M3: f32 = 3000.0;
 /// Rock on ground and on the belts.
 pub const SPHERE_FRICTION: f32 = 0.85;
-/// Angular damping of the sphere, standing in for rolling resistance.
-pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 2.0;
+/// Angular damping of the sphere, standing in for rolling resistance (rapier has none; without
+/// it a nudged sphere rolls metres away). 3 /s stops a sphere rolling at 0.04 m/s within about
+/// 2 cm; the search tried 0.5 to 8 and 3 gave the most climbs with straight driving failing.
+pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 3.0;
 /// Ground friction; pairs combine with `min`, so the track-ground pair has the track's 0.85.
 pub const GROUND_FRICTION: f32 = 1.0;
 /// Physics rate.
