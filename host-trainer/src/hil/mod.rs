@@ -1,0 +1,565 @@
+//! Host-in-the-loop: the simulated world against the real chain. The policy (in process or the
+//! firmware in QEMU) picks actions; their track commands go through can-bridge onto a CAN
+//! interface, where simulated drives decode the frames and set the simulated tracks' commanded
+//! sprocket velocities (the simulator's motor model then lags them as a real drive does); the
+//! drives' feedback frames go back to the bridge.
+//!
+//! Lockstep: the simulation waits for each decision and the bus runs on simulated time, so the
+//! outcome equals `eval`'s for the same policy and seed whenever the protocol carries the action
+//! table's speeds exactly. Real time: the simulation runs at wall-clock speed and the bus on the
+//! wall clock, so the policy's and the bus's latencies delay the commands.
+
+pub mod link;
+pub mod runner;
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use can_bridge::config::{Config, ConfigError};
+use can_bridge::ProtocolKind;
+use firmware_host::qemu::Board;
+use policy_core::{Observation, TRACK_SPEED_RAD_S, TrackCommand};
+use serde::Serialize;
+
+use crate::env::{EndReason, Env, EnvError, Segment, Start};
+use crate::eval::{load_scenario, write_json};
+use crate::scenario::ScenarioError;
+use crate::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
+use link::{BusLatencies, CanLink, Faults, FrameCounts, LinkError};
+use runner::{PolicyRunner, RunnerError, RunnerKind, RunnerThread};
+
+/// After the policy runner is stopped the episode goes on this long, to watch the tracks stop.
+pub const AFTER_STOP_S: f32 = 0.5;
+/// The tracks count as stopped below this sprocket speed (5 % of the action table's speed).
+pub const STOPPED_BELOW_RAD_S: f32 = 0.05 * TRACK_SPEED_RAD_S;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The simulation waits for each decision; the bus runs on simulated time.
+    Lockstep,
+    /// The simulation runs at wall-clock speed; late decisions take effect late.
+    Realtime,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BoardArg {
+    Stm32f405,
+    Nrf51822,
+}
+
+impl BoardArg {
+    fn board(self) -> Board {
+        match self {
+            BoardArg::Stm32f405 => Board::Stm32f405,
+            BoardArg::Nrf51822 => Board::Nrf51822,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ProtocolArg {
+    Native,
+    Odrive,
+    Cia402,
+}
+
+impl ProtocolArg {
+    pub fn kind(self) -> ProtocolKind {
+        match self {
+            ProtocolArg::Native => ProtocolKind::Native,
+            ProtocolArg::Odrive => ProtocolKind::Odrive,
+            ProtocolArg::Cia402 => ProtocolKind::Cia402,
+        }
+    }
+}
+
+/// can-bridge's shipped configuration for a protocol (interface vcan0, 10 ms resend, 100 ms watchdog).
+pub fn default_bridge_config(protocol: ProtocolKind) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../can-bridge/config").join(format!("{}.toml", protocol.name()))
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct HilArgs {
+    /// Policy weights file (default: the shipped f32 policy).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "host")]
+    pub runner: RunnerKind,
+    /// Firmware board (runner firmware).
+    #[arg(long, value_enum, default_value = "stm32f405")]
+    pub board: BoardArg,
+    /// Firmware link image (default firmware/target/images/<board>-<precision>/link); it must
+    /// embed the policy file.
+    #[arg(long)]
+    pub firmware_image: Option<PathBuf>,
+    /// `none` (commands straight to the simulated tracks) or a SocketCAN interface (vcan0, can0).
+    #[arg(long, default_value = "none")]
+    pub bus: String,
+    #[arg(long, value_enum, default_value = "native")]
+    pub protocol: ProtocolArg,
+    /// can-bridge configuration (node ids, gears, timing); default can-bridge/config/<protocol>.toml.
+    /// Its interface is replaced by --bus.
+    #[arg(long)]
+    pub bridge_config: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: Mode,
+    #[arg(long, default_value = "D3")]
+    pub segment: Segment,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Physical scenario (TOML); default: the built-in one.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Fault: fraction of frames lost to the drives and of feedback frames lost (0..1).
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_fraction: f64,
+    /// Fault: extra delay of every frame to the drives [ms of the bus clock].
+    #[arg(long, default_value_t = 0)]
+    pub delay_ms: u64,
+    /// Fault: stop the policy runner (kill the firmware's QEMU) before this control step.
+    #[arg(long)]
+    pub stop_policy_at_step: Option<u32>,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum HilError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error(transparent)]
+    Policy(#[from] TrainedPolicyError),
+    #[error("policy runner: {0}")]
+    Runner(#[from] RunnerError),
+    #[error("the policy runner failed mid-episode: {0}")]
+    RunnerFailed(String),
+    #[error(transparent)]
+    BridgeConfig(#[from] ConfigError),
+    #[error("bridge config {path} is for {found}, not the requested {wanted}")]
+    ProtocolMismatch { path: String, found: &'static str, wanted: &'static str },
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    #[error("--{0} needs a CAN bus (--bus IFACE): without one nothing would catch the fault")]
+    FaultNeedsBus(&'static str),
+    #[error("--drop-fraction must be within 0..1, got {0}")]
+    DropFraction(f64),
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+}
+
+/// How the episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HilOutcome {
+    pub segment: Segment,
+    pub seed: u64,
+    pub entry_p_m: f32,
+    /// `None`: the policy runner was stopped and the episode cut AFTER_STOP_S later.
+    pub end: Option<EndReason>,
+    pub reached: bool,
+    pub went_over: bool,
+    pub steps: u32,
+    pub episode_return: f32,
+}
+
+/// min / mean / percentiles of one link's latency [ms].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencySummary {
+    pub count: usize,
+    pub mean_ms: f64,
+    pub p50_ms: f64,
+    pub p99_ms: f64,
+    pub max_ms: f64,
+}
+
+impl LatencySummary {
+    pub fn of(samples: &[f64]) -> Option<Self> {
+        if samples.is_empty() {
+            return None;
+        }
+        let mut sorted = samples.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let at = |q: f64| sorted[((sorted.len() - 1) as f64 * q).round() as usize];
+        Some(LatencySummary {
+            count: sorted.len(),
+            mean_ms: sorted.iter().sum::<f64>() / sorted.len() as f64,
+            p50_ms: at(0.5),
+            p99_ms: at(0.99),
+            max_ms: sorted[sorted.len() - 1],
+        })
+    }
+}
+
+/// Per-step latency of each link, wall clock.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Latencies {
+    /// Observation handed to the runner -> its action back.
+    pub policy: Option<LatencySummary>,
+    /// Fresh command to the bridge -> a command frame decoded by the drives.
+    pub can_command_to_drive: Option<LatencySummary>,
+    /// Drive frame (feedback, heartbeat, SDO reply) sent -> read by the bridge.
+    pub feedback: Option<LatencySummary>,
+}
+
+/// Whether the drives followed the action table's speeds bit for bit (lockstep, no faults).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct CommandFidelity {
+    pub commands: u32,
+    /// Commands the drives followed with a different bit pattern than the action table's.
+    pub inexact: u32,
+    pub max_abs_error_rad_s: f32,
+}
+
+/// What happened after the policy runner was stopped (simulated time).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StopReport {
+    pub stopped_at_step: u32,
+    /// Simulated time of the last fresh command.
+    pub last_command_s: f32,
+    /// Last fresh command -> the drives' commanded velocity is zero [simulated ms].
+    pub drives_commanded_zero_after_ms: Option<f32>,
+    /// Last fresh command -> both sprockets below STOPPED_BELOW_RAD_S [simulated ms].
+    pub sprockets_below_threshold_after_ms: Option<f32>,
+    /// Largest sprocket speed 200 ms after the last fresh command [rad/s].
+    pub sprocket_rad_s_at_200_ms: Option<f32>,
+    pub stopped_below_rad_s: f32,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct RealtimeStats {
+    /// Physics steps that started after their wall-clock time had passed by a whole step.
+    pub overruns: u32,
+    /// Decisions that arrived after the next control step had begun.
+    pub late_decisions: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HilReport {
+    pub policy: String,
+    pub precision: &'static str,
+    pub runner: RunnerKind,
+    pub board: Option<&'static str>,
+    pub bus: String,
+    pub protocol: Option<&'static str>,
+    pub mode: Mode,
+    pub faults: Faults,
+    pub outcome: HilOutcome,
+    pub latencies: Latencies,
+    pub frames: Option<FrameCounts>,
+    pub command_fidelity: CommandFidelity,
+    pub stop: Option<StopReport>,
+    pub realtime: Option<RealtimeStats>,
+    pub wall_s: f64,
+}
+
+/// The command path: straight to the tracks, or over CAN.
+enum Link {
+    Direct(TrackCommand),
+    Can(Box<CanLink>),
+}
+
+impl Link {
+    fn command(&mut self, command: TrackCommand, now: Instant) -> Result<(), LinkError> {
+        match self {
+            Link::Direct(current) => {
+                *current = command;
+                Ok(())
+            }
+            Link::Can(link) => link.command(command, now),
+        }
+    }
+
+    fn advance(&mut self, now: Instant, measured: TrackCommand) -> Result<TrackCommand, LinkError> {
+        match self {
+            Link::Direct(current) => Ok(*current),
+            Link::Can(link) => link.advance(now, measured),
+        }
+    }
+
+    fn setpoint(&self) -> TrackCommand {
+        match self {
+            Link::Direct(current) => *current,
+            Link::Can(link) => link.setpoint(),
+        }
+    }
+}
+
+/// Maps simulated time to the bus clock: lockstep runs it on simulated time from a fixed origin,
+/// real time paces the simulation to the wall clock and reads it.
+struct Clock {
+    mode: Mode,
+    origin: Instant,
+    overruns: u32,
+}
+
+impl Clock {
+    fn at(&mut self, time_s: f32, step_s: f32) -> Instant {
+        let scheduled = self.origin + Duration::from_secs_f64(f64::from(time_s));
+        match self.mode {
+            Mode::Lockstep => scheduled,
+            Mode::Realtime => {
+                let now = Instant::now();
+                if now < scheduled {
+                    std::thread::sleep(scheduled - now);
+                } else if now.duration_since(scheduled).as_secs_f32() > step_s {
+                    self.overruns += 1;
+                }
+                Instant::now()
+            }
+        }
+    }
+}
+
+fn pace_realtime(mode: Mode) -> impl FnMut(Instant) {
+    move |at: Instant| {
+        if mode == Mode::Realtime {
+            let now = Instant::now();
+            if now < at {
+                std::thread::sleep(at - now);
+            }
+        }
+    }
+}
+
+fn drive_command(drive: crate::sim::motor::DriveState) -> TrackCommand {
+    TrackCommand::new(drive.right_rad_s, drive.left_rad_s)
+}
+
+fn bits(command: TrackCommand) -> (u32, u32) {
+    (command.right_rad_s.to_bits(), command.left_rad_s.to_bits())
+}
+
+/// Runs one host-in-the-loop episode.
+pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
+    let wall_start = Instant::now();
+    if !(0.0..=1.0).contains(&args.drop_fraction) {
+        return Err(HilError::DropFraction(args.drop_fraction));
+    }
+    let on_bus = args.bus != "none";
+    for (name, set) in [
+        ("drop-fraction", args.drop_fraction > 0.0),
+        ("delay-ms", args.delay_ms > 0),
+        ("stop-policy-at-step", args.stop_policy_at_step.is_some()),
+    ] {
+        if set && !on_bus {
+            return Err(HilError::FaultNeedsBus(name));
+        }
+    }
+    let scenario = load_scenario(args.scenario.as_deref())?;
+    let physics_dt_s = 1.0 / scenario.physics.rate_hz;
+    let policy_path = args.policy.clone().unwrap_or_else(|| default_policy_path(false));
+    let policy = PolicyFile::load(&policy_path)?;
+    let mut env = Env::new(scenario)?;
+
+    let mut runner = match args.runner {
+        RunnerKind::Host => PolicyRunner::host(&policy),
+        RunnerKind::Firmware => PolicyRunner::firmware(&policy, args.board.board(), args.firmware_image.as_deref())?,
+    };
+    runner.reset()?;
+    let mut runner = RunnerThread::spawn(runner);
+
+    let faults = Faults { drop_fraction: args.drop_fraction, delay_ms: args.delay_ms };
+    let protocol = args.protocol.kind();
+    let (mut link, origin) = if on_bus {
+        let path = args.bridge_config.clone().unwrap_or_else(|| default_bridge_config(protocol));
+        let mut config = Config::load(&path)?;
+        if config.protocol != protocol {
+            return Err(HilError::ProtocolMismatch { path: path.display().to_string(), found: config.protocol.name(), wanted: protocol.name() });
+        }
+        config.interface = args.bus.clone();
+        let (link, ready_at) = CanLink::open(config, faults, args.seed, Instant::now(), pace_realtime(args.mode))?;
+        (Link::Can(Box::new(link)), ready_at)
+    } else {
+        (Link::Direct(TrackCommand::STOP), Instant::now())
+    };
+    let origin = match args.mode {
+        Mode::Lockstep => origin,
+        Mode::Realtime => Instant::now(),
+    };
+    let mut clock = Clock { mode: args.mode, origin, overruns: 0 };
+
+    let mut observation: Observation = env.reset(args.seed, Start::Segment(args.segment));
+    let mut episode_return = 0.0;
+    let mut policy_ms = Vec::new();
+    let mut fidelity = CommandFidelity::default();
+    let mut realtime = RealtimeStats::default();
+    // Real time: the action table command of a decision not yet applied, per request.
+    let mut outstanding: u32 = 0;
+    let mut stop: Option<StopReport> = None;
+    let mut last_command_s = 0.0f32;
+    let mut failure: Option<HilError> = None;
+    let (end, went_over, steps) = loop {
+        let step_index = env.info().step;
+        let step_start_s = env.world().time_s();
+        if args.stop_policy_at_step == Some(step_index) && runner.is_running() {
+            runner.stop();
+            stop = Some(StopReport {
+                stopped_at_step: step_index,
+                last_command_s,
+                drives_commanded_zero_after_ms: None,
+                sprockets_below_threshold_after_ms: None,
+                sprocket_rad_s_at_200_ms: None,
+                stopped_below_rad_s: STOPPED_BELOW_RAD_S,
+            });
+        }
+        if runner.is_running() {
+            if outstanding > 0 {
+                realtime.late_decisions += 1;
+            }
+            runner.request(observation);
+            outstanding += 1;
+            if args.mode == Mode::Lockstep {
+                let decision = runner.wait().ok_or_else(|| HilError::RunnerFailed("the runner thread ended".into()))?;
+                outstanding -= 1;
+                let action = decision.action.map_err(HilError::RunnerFailed)?;
+                policy_ms.push(decision.latency.as_secs_f64() * 1e3);
+                let command = action.track_command();
+                let now = clock.at(step_start_s, physics_dt_s);
+                link.command(command, now)?;
+                last_command_s = step_start_s;
+                fidelity.commands += 1;
+                let followed = link.setpoint();
+                if faults == Faults::default() && bits(followed) != bits(command) {
+                    fidelity.inexact += 1;
+                }
+                fidelity.max_abs_error_rad_s = fidelity
+                    .max_abs_error_rad_s
+                    .max((followed.right_rad_s - command.right_rad_s).abs())
+                    .max((followed.left_rad_s - command.left_rad_s).abs());
+            }
+        }
+        let result = env.step_with(|time_s, drive| {
+            if failure.is_some() {
+                return TrackCommand::STOP;
+            }
+            let now = clock.at(time_s, physics_dt_s);
+            if args.mode == Mode::Realtime && outstanding > 0 {
+                if let Some(decision) = runner.try_take() {
+                    outstanding -= 1;
+                    policy_ms.push(decision.latency.as_secs_f64() * 1e3);
+                    match decision.action {
+                        Ok(action) => {
+                            last_command_s = time_s;
+                            fidelity.commands += 1;
+                            if let Err(e) = link.command(action.track_command(), now) {
+                                failure = Some(e.into());
+                            }
+                        }
+                        Err(e) => failure = Some(HilError::RunnerFailed(e)),
+                    }
+                }
+            }
+            let setpoint = match link.advance(now, drive_command(drive)) {
+                Ok(setpoint) => setpoint,
+                Err(e) => {
+                    failure = Some(e.into());
+                    TrackCommand::STOP
+                }
+            };
+            if let Some(stop) = &mut stop {
+                let since_ms = (time_s - stop.last_command_s) * 1e3;
+                if stop.drives_commanded_zero_after_ms.is_none() && setpoint == TrackCommand::STOP {
+                    stop.drives_commanded_zero_after_ms = Some(since_ms);
+                }
+                let fastest = drive.right_rad_s.abs().max(drive.left_rad_s.abs());
+                if stop.sprockets_below_threshold_after_ms.is_none() && fastest < STOPPED_BELOW_RAD_S {
+                    stop.sprockets_below_threshold_after_ms = Some(since_ms);
+                }
+                if stop.sprocket_rad_s_at_200_ms.is_none() && since_ms >= 200.0 {
+                    stop.sprocket_rad_s_at_200_ms = Some(fastest);
+                }
+            }
+            setpoint
+        });
+        if let Some(e) = failure.take() {
+            return Err(e);
+        }
+        episode_return += result.reward;
+        observation = result.observation;
+        let stopped_long_enough = stop.is_some_and(|s| result.info.time_s - s.last_command_s >= AFTER_STOP_S);
+        if result.done || stopped_long_enough {
+            break (result.info.end, result.info.went_over, result.info.step);
+        }
+    };
+    runner.stop();
+    let frames = match &mut link {
+        Link::Can(can) => {
+            can.shutdown(clock.at(env.world().time_s(), f32::INFINITY))?;
+            Some(can.counts())
+        }
+        Link::Direct(_) => None,
+    };
+    let bus_latencies = match &link {
+        Link::Can(can) => can.latencies().clone(),
+        Link::Direct(_) => BusLatencies::default(),
+    };
+    let board = (args.runner == RunnerKind::Firmware).then(|| args.board.board().name());
+    Ok(HilReport {
+        policy: policy.path().display().to_string(),
+        precision: firmware_host::qemu::precision_name(policy.precision()),
+        runner: args.runner,
+        board,
+        bus: args.bus.clone(),
+        protocol: on_bus.then(|| protocol.name()),
+        mode: args.mode,
+        faults,
+        outcome: HilOutcome {
+            segment: args.segment,
+            seed: args.seed,
+            entry_p_m: env.entry_p_m(),
+            end,
+            reached: end == Some(EndReason::ReachedGoal),
+            went_over,
+            steps,
+            episode_return,
+        },
+        latencies: Latencies {
+            policy: LatencySummary::of(&policy_ms),
+            can_command_to_drive: LatencySummary::of(&bus_latencies.command_to_drive_ms),
+            feedback: LatencySummary::of(&bus_latencies.drive_to_bridge_ms),
+        },
+        frames,
+        command_fidelity: fidelity,
+        stop,
+        realtime: (args.mode == Mode::Realtime).then(|| RealtimeStats { overruns: clock.overruns, ..realtime }),
+        wall_s: wall_start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The `hil` subcommand: runs the episode, prints a summary, writes the JSON.
+pub fn run(args: &HilArgs) -> Result<(), HilError> {
+    let report = run_hil(args)?;
+    let o = &report.outcome;
+    println!(
+        "hil {:?} runner, bus {}, {:?}: {} seed {} -> {:?}, reached {}, went over {}, {} steps",
+        report.runner, report.bus, report.mode, o.segment, o.seed, o.end, o.reached, o.went_over, o.steps
+    );
+    for (name, summary) in [
+        ("policy", report.latencies.policy),
+        ("CAN command->drive", report.latencies.can_command_to_drive),
+        ("feedback", report.latencies.feedback),
+    ] {
+        if let Some(s) = summary {
+            println!("  {name:<20} {:>6} samples  p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms", s.count, s.p50_ms, s.p99_ms, s.max_ms);
+        }
+    }
+    if let Some(frames) = &report.frames {
+        println!(
+            "  frames: bridge sent {}, drives decoded {} commands, dropped {} to drives and {} feedback, watchdog stops {}",
+            frames.bridge.frames_sent, frames.commands_decoded_by_drives, frames.dropped_to_drives, frames.dropped_feedback, frames.bridge.watchdog_stops
+        );
+    }
+    if let Some(stop) = &report.stop {
+        println!(
+            "  policy stopped at step {}: drives commanded zero after {:?} ms, sprockets below {} rad/s after {:?} ms",
+            stop.stopped_at_step, stop.drives_commanded_zero_after_ms, stop.stopped_below_rad_s, stop.sprockets_below_threshold_after_ms
+        );
+    }
+    if let Some(path) = &args.json {
+        write_json(path, &report).map_err(|source| HilError::Write { path: path.display().to_string(), source })?;
+    }
+    Ok(())
+}

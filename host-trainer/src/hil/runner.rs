@@ -1,0 +1,200 @@
+//! The policy under test: policy-core in this process, or the firmware in QEMU answering over its
+//! serial link. It runs on its own thread so the simulation can wait for it (lockstep) or keep
+//! going while it thinks (real time).
+
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use firmware_host::client::ClientError;
+use firmware_host::qemu::{Board, QemuError, QemuLink, image_path};
+use policy_core::link::{Reply, Request};
+use policy_core::{Action, Observation};
+
+use crate::eval::Controller;
+use crate::trained::{PolicyFile, TrainedController};
+
+/// Status requests sent while the firmware boots (its UART drops bytes until it is enabled).
+const HANDSHAKE_ATTEMPTS: usize = 40;
+/// How long a firmware decision may take. The link client's socket times out after 500 ms, but
+/// QEMU inside the vcan VM (emulation in emulation) can be slower than that on a loaded machine.
+const FIRMWARE_REPLY_TIMEOUT: Duration = Duration::from_secs(20);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RunnerKind {
+    /// policy-core in this process.
+    Host,
+    /// The firmware image in QEMU, over its serial link.
+    Firmware,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunnerError {
+    #[error(transparent)]
+    Qemu(#[from] QemuError),
+    #[error("firmware serial link: {0}")]
+    Link(#[from] ClientError),
+    #[error("firmware answered request {seq} with {got:?}")]
+    Unexpected { seq: u16, got: Reply },
+    #[error("cannot read firmware image {path}: {source}")]
+    ReadImage { path: PathBuf, source: std::io::Error },
+    #[error(
+        "firmware image {image} does not embed the weights of {policy}: rebuild it with \
+         CRAWLER_WEIGHTS={policy} firmware/build.sh {board} {precision}"
+    )]
+    WrongWeights { image: PathBuf, policy: PathBuf, board: &'static str, precision: &'static str },
+    #[error("the {board} firmware is not built in {precision} (its flash is too small for f32 weights)")]
+    UnsupportedPrecision { board: &'static str, precision: &'static str },
+}
+
+pub enum PolicyRunner {
+    Host(TrainedController<'static>),
+    /// Boxed: the QEMU child and its socket are much larger than the host policy's handle.
+    Firmware { link: Box<QemuLink>, next_seq: u16 },
+}
+
+impl PolicyRunner {
+    pub fn host(policy: &PolicyFile) -> Self {
+        PolicyRunner::Host(policy.controller())
+    }
+
+    /// Starts the board's link image for the policy's precision (`image` overrides where it is
+    /// looked for) after checking it embeds exactly the policy file's bytes.
+    pub fn firmware(policy: &PolicyFile, board: Board, image: Option<&Path>) -> Result<Self, RunnerError> {
+        let precision = policy.precision();
+        let precision_name = firmware_host::qemu::precision_name(precision);
+        if !board.precisions().contains(&precision) {
+            return Err(RunnerError::UnsupportedPrecision { board: board.name(), precision: precision_name });
+        }
+        let image = image.map_or_else(|| image_path(board, precision, "link"), Path::to_path_buf);
+        if !image.exists() {
+            return Err(QemuError::MissingImage(image).into());
+        }
+        let read = |path: &Path| std::fs::read(path).map_err(|source| RunnerError::ReadImage { path: path.to_path_buf(), source });
+        let elf = read(&image)?;
+        let weights = read(policy.path())?;
+        if !contains(&elf, &weights) {
+            return Err(RunnerError::WrongWeights {
+                image,
+                policy: policy.path().to_path_buf(),
+                board: board.name(),
+                precision: precision_name,
+            });
+        }
+        let mut link = QemuLink::start(&image)?;
+        link.client.handshake(HANDSHAKE_ATTEMPTS)?;
+        Ok(PolicyRunner::Firmware { link: Box::new(link), next_seq: 0 })
+    }
+
+    /// Empties the state stack for a new episode.
+    pub fn reset(&mut self) -> Result<(), RunnerError> {
+        match self {
+            PolicyRunner::Host(controller) => controller.reset(),
+            PolicyRunner::Firmware { link, next_seq } => match firmware_call(link, next_seq, |seq| Request::Reset { seq })? {
+                (seq, Reply::ResetDone { seq: s }) if s == seq => {}
+                (seq, got) => return Err(RunnerError::Unexpected { seq, got }),
+            },
+        }
+        Ok(())
+    }
+
+    pub fn act(&mut self, observation: &Observation) -> Result<Action, RunnerError> {
+        match self {
+            PolicyRunner::Host(controller) => Ok(controller.act(observation)),
+            PolicyRunner::Firmware { link, next_seq } => match firmware_call(link, next_seq, |seq| Request::Act { seq, observation: *observation })? {
+                (seq, Reply::Action { seq: s, action }) if s == seq => Ok(action),
+                (seq, got) => Err(RunnerError::Unexpected { seq, got }),
+            },
+        }
+    }
+}
+
+/// One firmware request, waiting up to FIRMWARE_REPLY_TIMEOUT for its reply.
+fn firmware_call(link: &mut QemuLink, next_seq: &mut u16, request: impl FnOnce(u16) -> Request) -> Result<(u16, Reply), RunnerError> {
+    *next_seq = next_seq.wrapping_add(1);
+    let seq = *next_seq;
+    link.client.send(&request(seq))?;
+    let started = Instant::now();
+    loop {
+        match link.client.read_reply() {
+            Err(ClientError::Timeout) if started.elapsed() < FIRMWARE_REPLY_TIMEOUT => continue,
+            Ok(Reply::Error { error, bad_frames }) => return Err(ClientError::Refused { error, bad_frames }.into()),
+            reply => return Ok((seq, reply?)),
+        }
+    }
+}
+
+fn contains(haystack: &[u8], needle: &[u8]) -> bool {
+    !needle.is_empty() && haystack.windows(needle.len()).any(|window| window == needle)
+}
+
+/// One answer of the runner.
+#[derive(Debug)]
+pub struct Decision {
+    pub action: Result<Action, String>,
+    /// Wall time the runner took (for the firmware: the serial round trip and QEMU's emulation).
+    pub latency: Duration,
+}
+
+/// The runner on its thread. Stopping it drops the runner: the firmware's QEMU is killed.
+pub struct RunnerThread {
+    requests: Option<Sender<Observation>>,
+    replies: Receiver<Decision>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl RunnerThread {
+    pub fn spawn(mut runner: PolicyRunner) -> Self {
+        let (requests, inbox) = mpsc::channel::<Observation>();
+        let (outbox, replies) = mpsc::channel();
+        let handle = std::thread::spawn(move || {
+            for observation in inbox {
+                let started = Instant::now();
+                let action = runner.act(&observation).map_err(|e| e.to_string());
+                let failed = action.is_err();
+                if outbox.send(Decision { action, latency: started.elapsed() }).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        RunnerThread { requests: Some(requests), replies, handle: Some(handle) }
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.requests.is_some()
+    }
+
+    /// Asks for a decision; `false` once the runner has been stopped or has died.
+    pub fn request(&self, observation: Observation) -> bool {
+        self.requests.as_ref().is_some_and(|requests| requests.send(observation).is_ok())
+    }
+
+    /// Waits for the next decision (lockstep); `None` if the runner is gone.
+    pub fn wait(&self) -> Option<Decision> {
+        self.replies.recv().ok()
+    }
+
+    /// The next decision if one has arrived (real time).
+    pub fn try_take(&self) -> Option<Decision> {
+        match self.replies.try_recv() {
+            Ok(decision) => Some(decision),
+            Err(TryRecvError::Empty | TryRecvError::Disconnected) => None,
+        }
+    }
+
+    /// Stops the runner mid-episode: no further decisions, the runner (and QEMU) dropped.
+    pub fn stop(&mut self) {
+        self.requests = None;
+        if let Some(handle) = self.handle.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+impl Drop for RunnerThread {
+    fn drop(&mut self) {
+        self.stop();
+    }
+}

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Host-in-the-loop (issue 7): the simulator against the policy (in process, or the firmware in
+# QEMU over its serial link), can-bridge, vcan0 and simulated drives. Lockstep runs must equal
+# eval's episodes; a full D3 episode through the firmware chain must reach the goal (needs the
+# shipped policy); killing the runner must stop the tracks within 200 ms simulated. All of it in
+# one vcan VM boot (scripts/vcan/run-with-vcan.sh). Figures: target/reports/hil.json.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+repo=$PWD
+scripts/need apt qemu-system-x86 qemu-system-arm busybox-static cpio iproute2 file
+if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
+    scripts/need apt rustc-web rust-web-src
+fi
+# The firmware runner needs link images embedding the weights the tests use (the shipped policy,
+# else the generated test network): cargo rebuilds them only if the weights changed.
+firmware/build.sh stm32f405 int8
+firmware/build.sh stm32f405 f32
+
+# Build the test binary on the host; it runs unchanged inside the VM (/ is shared read-only).
+test_binary=$(cargo test --release -p e2e-tests --test hil --no-run --message-format=json 2>/dev/null |
+    python3 -c 'import json,sys
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "hil" and m.get("executable"):
+        print(m["executable"])')
+[ -x "$test_binary" ] || { echo "60-hil: test binary missing" >&2; exit 1; }
+mkdir -p target/reports
+rm -f target/reports/hil.json
+VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh \
+    "$test_binary" --include-ignored --test-threads=1 --nocapture --color never
+cat target/reports/hil.json
