@@ -5,7 +5,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use policy_core::nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use policy_core::{Action, Observation};
+use policy_core::{Action, Observation, TrackCommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::math::Vector;
@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::world::SimError;
+use crate::sim::motor::DriveState;
 use crate::sim::{RobotState, SimWorld, SpherePlacement};
 
 /// The paper's ranges of the sphere's lateral entry point p, in fractions of W.
@@ -242,11 +243,18 @@ impl Env {
     /// One control step (task.control_step_s) with the action's track command. Stepping an
     /// episode that has ended changes nothing and returns its final state again with reward 0.
     pub fn step(&mut self, action: Action) -> StepResult {
+        let command = action.track_command();
+        self.step_with(|_, _| command)
+    }
+
+    /// [`Env::step`] with a track command that may change every physics step: `command_at(time_s,
+    /// drive)` is asked before each one (host-in-the-loop: the drives follow what arrives over CAN).
+    pub fn step_with(&mut self, mut command_at: impl FnMut(f32, DriveState) -> TrackCommand) -> StepResult {
         if self.end.is_some() {
             return StepResult { observation: self.observation(), reward: 0.0, done: true, info: self.info() };
         }
-        let command = action.track_command();
         for _ in 0..self.scenario.substeps() {
+            let command = command_at(self.world.time_s(), self.world.drive());
             self.world.step(command);
             let robot = self.world.robot_state();
             self.footprint.update(robot.to_robot_frame(self.world.sphere_position_m()));

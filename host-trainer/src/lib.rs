@@ -1,1 +1,13 @@
 //! rapier3d simulation of the crawler and the sphere, DQN training, evaluation.
+
+pub mod baseline;
+pub mod bench;
+pub mod dqn;
+pub mod env;
+pub mod eval;
+pub mod hil;
+pub mod replay;
+pub mod scenario;
+pub mod sim;
+pub mod train;
+pub mod trained;
