@@ -10,13 +10,8 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 use policy_core::golden::{self, GoldenSource};
-use policy_core::{
-    DenseLayer, FloatNetwork, INPUT_LEN, N_ACTIONS, Network, OBS_LEN, Observation,
-    Precision, STACK_LEN,
-};
-
-/// The paper's Q-network shape: 130-128-128-128-128-9.
-pub const PAPER_SIZES: [usize; 6] = [INPUT_LEN, 128, 128, 128, 128, N_ACTIONS];
+use policy_core::stand_in::{PAPER_SIZES, Rng};
+use policy_core::{FloatNetwork, Network, OBS_LEN, Observation, Precision, STACK_LEN};
 /// Seed of the stand-in network used until a trained policy ships.
 pub const TEST_NETWORK_SEED: u64 = 0x5EED_F1A7;
 /// Seed of the synthetic golden observations.
@@ -146,55 +141,9 @@ pub fn select_weights(repo_root: &Path, precision: Precision) -> Result<Weights,
     })
 }
 
-/// xorshift64*: enough randomness for test data, no dependency, the same on every machine.
-pub struct Rng(u64);
-
-impl Rng {
-    pub fn new(seed: u64) -> Self {
-        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-
-    /// Uniform in [-1, 1).
-    pub fn uniform(&mut self) -> f32 {
-        (self.next_u64() >> 40) as f32 / (1u64 << 23) as f32 - 1.0
-    }
-
-    /// Approximately standard normal (sum of uniforms).
-    pub fn normal(&mut self) -> f32 {
-        (0..4).map(|_| self.uniform()).sum::<f32>() * 0.866
-    }
-}
-
-/// He-uniform layers of the paper's shape with small biases and a non-trivial input
-/// normalisation: a stand-in with the trained network's size and value ranges.
+/// The stand-in network of the paper's shape (policy-core's deterministic generator).
 pub fn test_network(seed: u64) -> FloatNetwork {
-    let mut rng = Rng::new(seed);
-    let layers = PAPER_SIZES
-        .windows(2)
-        .map(|w| {
-            let (d_in, d_out) = (w[0], w[1]);
-            let bound = (6.0 / d_in as f32).sqrt();
-            DenseLayer {
-                d_in,
-                d_out,
-                weights: (0..d_in * d_out).map(|_| rng.uniform() * bound).collect(),
-                bias: (0..d_out).map(|_| rng.uniform() * 0.1).collect(),
-            }
-        })
-        .collect();
-    FloatNetwork {
-        stack_len: STACK_LEN,
-        input_offset: (0..INPUT_LEN).map(|_| rng.uniform() * 0.2).collect(),
-        input_scale: (0..INPUT_LEN).map(|_| 1.0 + rng.uniform() * 0.5).collect(),
-        layers,
-    }
+    FloatNetwork::stand_in(seed, &PAPER_SIZES)
 }
 
 /// The stand-in network's weights file in `precision`; int8 is calibrated on stacks of the same

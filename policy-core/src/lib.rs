@@ -19,6 +19,8 @@ pub mod network;
 pub mod observation;
 pub mod policy;
 pub mod stack;
+#[cfg(feature = "alloc")]
+pub mod stand_in;
 pub mod weights;
 
 pub use action::{ACTION_TABLE, Action, N_ACTIONS, TRACK_SPEED_RAD_S, TrackCommand};
