@@ -20,12 +20,13 @@ use serde_json::{Value, json};
 /// episodes and keeps the suite's simulated time to minutes.
 const EPISODES_PER_SEGMENT: u32 = 40;
 const SEED: u64 = 2024;
-/// The climb found with the probe (tests/sim_probe.rs search): spin counter-clockwise for 1 s so
-/// the sphere moves off the belly's centre line and the robot tilts onto one track, then drive
-/// straight over the sphere to the goal.
-const CLIMB_SCRIPT: &str = "3x10,0x190";
-/// D3 starts the climb script is tried from: the segment's centre.
-const CLIMB_P_M: [f32; 1] = [0.0];
+/// Turn-then-drive scripts the probe's search (tests/sim_probe.rs) found going over: spin (3) or
+/// pivot (8, 5) briefly so the sphere moves off the belly's centre line and the robot tilts onto
+/// one track, then drive. The outcome is sensitive to rounding (it differs between builds with
+/// and without FMA), so the test searches these over a few D3 starts and needs one climb over.
+const CLIMB_SCRIPTS: [&str; 5] = ["3x10,0x190", "3x5,0x195", "8x5,0x195", "5x5,0x195", "3x8,7x40,0x150"];
+/// D3 starts the climb scripts are tried from (D3 is [-0.012, 0.012] m).
+const CLIMB_P_M: [f32; 5] = [-0.012, -0.006, 0.0, 0.006, 0.012];
 
 fn report_path() -> PathBuf {
     PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../target/reports/sim.json"))
@@ -80,17 +81,22 @@ fn random_rarely_reaches_the_goal() {
 fn a_climb_over_the_sphere_is_possible_from_d3() {
     let mut env = Env::new(Scenario::default()).unwrap();
     let mut results = Vec::new();
-    for p in CLIMB_P_M {
-        let mut script = OpenLoop::parse(CLIMB_SCRIPT).unwrap();
-        let frames = record_episode(&mut env, &mut script, 0, Start::EntryP(p));
-        let last = frames.last().unwrap().info;
-        let max_roll = frames.iter().map(|f| f.info.robot.roll_rad.abs()).fold(0.0, f32::max);
-        results.push(json!({"entry_p_m": p, "end": format!("{:?}", last.end), "went_over": last.went_over, "steps": last.step, "max_abs_roll_rad": max_roll}));
-        println!("climb from p = {p:+.3}: {:?} after {} steps, went over {}, max |roll| {max_roll:.2}", last.end, last.step, last.went_over);
-        assert!(last.reached_goal() && last.went_over, "the climb script from p = {p} ended {:?}, went over {}", last.end, last.went_over);
-        assert!(max_roll > 0.1, "the climb should tilt the robot onto one track (max |roll| {max_roll})");
+    for script_text in CLIMB_SCRIPTS {
+        for p in CLIMB_P_M {
+            let mut script = OpenLoop::parse(script_text).unwrap();
+            let frames = record_episode(&mut env, &mut script, 0, Start::EntryP(p));
+            let last = frames.last().unwrap().info;
+            let max_roll = frames.iter().map(|f| f.info.robot.roll_rad.abs()).fold(0.0, f32::max);
+            let over = last.reached_goal() && last.went_over;
+            println!("climb {script_text} from p = {p:+.3}: {:?} after {} steps, went over {}, max |roll| {max_roll:.2}", last.end, last.step, last.went_over);
+            results.push(json!({"script": script_text, "entry_p_m": p, "end": format!("{:?}", last.end), "went_over": last.went_over, "reached_and_over": over, "steps": last.step, "max_abs_roll_rad": max_roll}));
+        }
     }
-    record("climb", json!({"script": CLIMB_SCRIPT, "starts": results}));
+    let climbs = results.iter().filter(|r| r["reached_and_over"] == json!(true)).count();
+    record("climb", json!({"tried": results.len(), "reached_goal_going_over": climbs, "runs": results}));
+    assert!(climbs > 0, "no turn-then-drive script reached the goal going over the sphere from D3");
+    let tilted = results.iter().filter(|r| r["reached_and_over"] == json!(true)).all(|r| r["max_abs_roll_rad"].as_f64().unwrap() > 0.1);
+    assert!(tilted, "every climb over should tilt the robot onto one track (|roll| > 0.1 rad)");
 }
 
 /// A world with the robot flat on the ground and the sphere far away.
