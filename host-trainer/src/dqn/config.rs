@@ -15,6 +15,17 @@ pub enum LossKind {
     Huber,
 }
 
+/// Where the input normalisation (offset and scale per input, stored in the weights file) comes
+/// from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NormalisationKind {
+    /// Fixed physical centre and spread per observation field (`normalise::PHYSICAL_*`).
+    Physical,
+    /// Mean and standard deviation of the warm-up observations.
+    Warmup,
+}
+
 /// Every knob of a training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -45,14 +56,18 @@ pub struct DqnConfig {
     pub reward_scale: f32,
     pub batch_size: usize,
     pub replay_capacity: usize,
-    /// Environment steps with uniformly random actions before learning starts; their observations
-    /// also give the input normalisation (mean and standard deviation per observation field).
+    /// Environment steps with uniformly random actions before learning starts.
     pub warmup_steps: u64,
+    pub normalisation: NormalisationKind,
     /// Gradient updates per environment step once learning has started.
     pub updates_per_step: u32,
     /// K: the acting copy of the network (policy-core's f32 forward pass) is re-exported from
     /// burn every K gradient updates.
     pub policy_refresh_updates: u64,
+    /// Count reaching the goal as a success only if the robot went over the sphere: an episode
+    /// that reaches the goal by going around it learns -R_T instead of +R_T. The paper's reward
+    /// does not tell the two apart; its setting (dense obstacles) assumes the robot climbs.
+    pub require_went_over: bool,
     /// Store every transition a second time seen in a mirror (y -> -y, actions left <-> right).
     pub mirror_augment: bool,
     /// Greedy evaluation during training, to keep the best network: every this many episodes
@@ -84,8 +99,10 @@ impl Default for DqnConfig {
             batch_size: 64,
             replay_capacity: 100_000,
             warmup_steps: 2_000,
+            normalisation: NormalisationKind::Physical,
             updates_per_step: 1,
             policy_refresh_updates: 10,
+            require_went_over: false,
             mirror_augment: false,
             select_every_episodes: 0,
             select_starts_per_segment: 10,

@@ -15,7 +15,7 @@ pub mod replay;
 pub mod trainer;
 
 pub use agent::{Agent, td_targets};
-pub use config::{DqnConfig, LossKind};
+pub use config::{DqnConfig, LossKind, NormalisationKind};
 pub use network::QNetwork;
 pub use normalise::{Normaliser, mirror_network};
 pub use trainer::{TrainOutcome, TrainSpec, Trainer};

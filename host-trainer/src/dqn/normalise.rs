@@ -1,6 +1,7 @@
 //! Input normalisation (stored in the weights file) and the left-right mirror.
 
 use policy_core::{Action, FloatNetwork, OBS_LEN};
+
 use serde::{Deserialize, Serialize};
 
 /// Observation fields that change sign in a mirror through the robot's x-z plane:
@@ -10,6 +11,35 @@ pub const MIRRORED_FIELDS: [usize; 7] = [1, 4, 6, 8, 9, 11, 12];
 /// Smallest standard deviation used as a scale: a field that hardly moves during warm-up (the
 /// start height, say) must not be blown up to huge inputs later.
 pub const MIN_STD: f32 = 1e-3;
+
+/// Physical centre and spread of every observation field (in `Observation::to_array` order):
+/// the middle of the range an episode can visit and a typical excursion from it. Random warm-up
+/// data does not cover a climb (roll and its rate hardly move on flat ground), so statistics of
+/// it would blow a tilted robot's inputs up to hundreds; these keep every input near +-1..5.
+pub const PHYSICAL_CENTRE: [f32; OBS_LEN] = [
+    -0.05, // x [m]: between the fail line -0.6 and the goal 0.5
+    0.0,   // y [m]
+    0.12,  // z [m]: origin height on the ground, 0.117, to on the sphere
+    0.0, 0.0, 0.0, // body velocity [m/s]
+    0.0,   // roll [rad]
+    -0.1,  // pitch [rad]: the start is -0.15 (nose up)
+    0.0,   // yaw [rad]
+    0.0, 0.0, 0.0, // Euler rates [rad/s]
+    0.0,   // p [m]
+];
+pub const PHYSICAL_SPREAD: [f32; OBS_LEN] = [
+    0.3,  // x: half the course is 0.55 m
+    0.1,  // y
+    0.03, // z: about the sphere's radius
+    0.08, // vx: v_max (2 rad/s on a 0.04 m sprocket)
+    0.05, // vy
+    0.05, // vz
+    0.2,  // roll: a tilted climb
+    0.15, // pitch
+    0.5,  // yaw: the limit is pi/2
+    1.0, 1.0, 1.0, // rates: spinning in place is about 1 rad/s of yaw
+    0.06, // p: half the belly width W/2
+];
 
 /// normalised = (raw - offset) * scale, one pair per network input (stack slots share the
 /// per-field values).
@@ -23,6 +53,11 @@ impl Normaliser {
     /// The identity for `d_in` inputs.
     pub fn identity(d_in: usize) -> Self {
         Self { offset: vec![0.0; d_in], scale: vec![1.0; d_in] }
+    }
+
+    /// The fixed physical normalisation ([`PHYSICAL_CENTRE`], [`PHYSICAL_SPREAD`]).
+    pub fn physical(stack_len: usize) -> Self {
+        Self { offset: PHYSICAL_CENTRE.repeat(stack_len), scale: PHYSICAL_SPREAD.map(|s| 1.0 / s).repeat(stack_len) }
     }
 
     /// Mean and 1 / standard deviation of every observation field over `frames` (13-value

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
-use super::config::DqnConfig;
+use super::config::{DqnConfig, NormalisationKind};
 use super::metrics::{EpisodeRecord, recent_summary};
 use super::normalise::{Normaliser, mirror_stack};
 use super::replay::{Batch, ReplayBuffer, Transition};
@@ -287,6 +287,7 @@ impl Trainer {
         let episode_index = self.run.episode;
         let (seed, segment) = self.start_of(episode_index);
         let epsilon = c.epsilon(episode_index);
+        let terminal_reward = self.spec.scenario.reward.terminal_reward;
         let first = self.env.reset(seed, Start::Segment(segment));
         let entry_p_m = first.entry_p_m;
         let mut ep = Episode { stack: StateStack::new(), pending: VecDeque::new(), episode_return: 0.0, steps: 0, loss_sum: 0.0, loss_count: 0 };
@@ -307,7 +308,9 @@ impl Trainer {
                 ep.episode_return += result.reward;
                 ep.steps += 1;
                 self.run.env_steps += 1;
-                ep.pending.push_back((state, action.index() as u8, result.reward * c.reward_scale));
+                let went_around = result.done && result.info.reached_goal() && !result.info.went_over;
+                let learned_reward = if went_around && c.require_went_over { result.reward - 2.0 * terminal_reward } else { result.reward };
+                ep.pending.push_back((state, action.index() as u8, learned_reward * c.reward_scale));
                 self.emit(c, &mut ep, result.done);
                 self.learn(c, &mut ep);
                 if result.done {
@@ -379,7 +382,10 @@ impl Trainer {
             if self.run.env_steps < c.warmup_steps || self.run.replay.len() < c.batch_size {
                 return;
             }
-            let normaliser = Normaliser::from_frames(self.run.replay.newest_frames(OBS_LEN), STACK_LEN);
+            let normaliser = match c.normalisation {
+                NormalisationKind::Physical => Normaliser::physical(STACK_LEN),
+                NormalisationKind::Warmup => Normaliser::from_frames(self.run.replay.newest_frames(OBS_LEN), STACK_LEN),
+            };
             self.agent.set_normaliser(normaliser.clone());
             self.agent.sync_target();
             self.run.normaliser = Some(normaliser);

@@ -1,0 +1,80 @@
+//! Small real training runs in the real simulation (run in release: debug is ~100x slower).
+
+use std::path::PathBuf;
+
+use host_trainer::baseline::RandomController;
+use host_trainer::dqn::{DqnConfig, TrainSpec, Trainer};
+use host_trainer::env::{Env, Segment, Start};
+use host_trainer::eval::{Controller, episode_seed, run_episode};
+use host_trainer::scenario::Scenario;
+use host_trainer::trained::TrainedController;
+use policy_core::Network;
+
+fn scratch_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("dqn-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A few thousand steps: small enough for the test suite, the paper's settings otherwise.
+fn small_config(episodes: u64) -> DqnConfig {
+    DqnConfig { episodes, warmup_steps: 500, batch_size: 32, replay_capacity: 20_000, checkpoint_every_episodes: 2, ..DqnConfig::default() }
+}
+
+fn spec(config: DqnConfig, dir: PathBuf, resume: bool) -> TrainSpec {
+    TrainSpec { config, scenario: Scenario::default(), segments: vec![Segment::D3], dir, resume, show_progress: false }
+}
+
+fn mean_return(controller: &mut dyn Controller, starts: u32) -> f64 {
+    let mut env = Env::new(Scenario::default()).unwrap();
+    let total: f64 = (0..starts)
+        .map(|k| {
+            let seed = episode_seed(99, Segment::D3, k);
+            run_episode(&mut env, controller, Segment::D3, seed, Start::Segment(Segment::D3)).episode_return as f64
+        })
+        .sum();
+    total / starts as f64
+}
+
+#[test]
+fn a_short_run_beats_the_random_policy() {
+    let dir = scratch_dir("learns");
+    let outcome = Trainer::new(spec(small_config(40), dir.clone(), false)).unwrap().run(None).unwrap();
+    let steps = outcome.env_steps;
+    assert!((2_000..=20_000).contains(&steps), "a few thousand steps, got {steps}");
+    assert!(outcome.updates > 1_000, "learning ran: {} updates", outcome.updates);
+    let bytes = outcome.network.encode().unwrap();
+    let mut trained = TrainedController::new(Network::from_bytes(&bytes).unwrap()).unwrap();
+    let learned = mean_return(&mut trained, 20);
+    let random = mean_return(&mut RandomController::new(5), 20);
+    println!("mean return over 20 unseen D3 starts: trained {learned:.1}, random {random:.1} ({steps} steps)");
+    assert!(learned > random + 5.0, "trained {learned:.1} vs random {random:.1}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn an_interrupted_run_resumes_as_the_same_run() {
+    let straight_dir = scratch_dir("straight");
+    let straight = Trainer::new(spec(small_config(8), straight_dir.clone(), false)).unwrap().run(None).unwrap();
+
+    let resumed_dir = scratch_dir("resumed");
+    {
+        // Stopped after 5 episodes (its last checkpoint is at episode 4, plus the one at the stop);
+        // the process state is dropped, only the files remain.
+        let mut first = Trainer::new(spec(small_config(8), resumed_dir.clone(), false)).unwrap();
+        first.run(Some(5)).unwrap();
+    }
+    let mut second = Trainer::new(spec(small_config(8), resumed_dir.clone(), true)).unwrap();
+    assert_eq!(second.episode(), 5, "resumes where the checkpoint was taken");
+    let resumed = second.run(None).unwrap();
+
+    assert_eq!(resumed.records.len(), straight.records.len());
+    for (a, b) in straight.records.iter().zip(&resumed.records) {
+        assert_eq!((a.episode, a.steps, a.episode_return, a.mean_loss, a.updates), (b.episode, b.steps, b.episode_return, b.mean_loss, b.updates));
+    }
+    assert_eq!(resumed.network, straight.network, "same weights bit for bit");
+    assert!(Trainer::new(spec(DqnConfig { gamma: 0.5, ..small_config(8) }, resumed_dir.clone(), true)).is_err(), "a different config must not resume");
+    let _ = std::fs::remove_dir_all(straight_dir);
+    let _ = std::fs::remove_dir_all(resumed_dir);
+}
