@@ -12,7 +12,7 @@ use host_trainer::eval::{EpisodeOutcome, run_episode};
 use host_trainer::hil::{HilArgs, HilReport, run_hil};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::PolicyFile;
-use policy_core::Precision;
+use policy_core::{Precision, TRACK_SPEED_RAD_S};
 use serde_json::{Value, json};
 
 const REPORT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/reports/hil.json");
@@ -234,7 +234,11 @@ fn killing_the_policy_runner_stops_the_tracks_within_200_ms() {
         assert!(frames.bridge.watchdog_stops >= 1, "{protocol}: {frames:?}");
         let zero_after = stop.drives_commanded_zero_after_ms.expect("drives never commanded to zero");
         assert!(zero_after <= STOP_LIMIT_MS, "{protocol}: drives commanded zero {zero_after} ms after the last command");
-        assert!(stop.sprockets_below_threshold_after_ms.is_some(), "{protocol}: sprockets never slowed down: {stop:?}");
+        // From the zero command on, the simulated sprockets decay with the motor's lag.
+        let tau_s = Scenario::default().robot.motor_time_constant_s;
+        let bound_rad_s = TRACK_SPEED_RAD_S * (-(STOP_LIMIT_MS - zero_after) / 1e3 / tau_s).exp();
+        let at_200_ms = stop.sprocket_rad_s_at_200_ms.expect("the episode ran past 200 ms after the stop");
+        assert!(at_200_ms <= bound_rad_s * 1.05, "{protocol}: sprockets at {at_200_ms} rad/s 200 ms after the last command (bound {bound_rad_s})");
         figures.insert(protocol.into(), summary(&report));
     }
     record("policy_killed", Value::Object(figures));

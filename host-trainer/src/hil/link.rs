@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use can_bridge::bridge::{Bridge, Event, Stats};
 use can_bridge::bus::{BusError, CanBus, Received};
 use can_bridge::config::Config;
-use can_bridge::{Drives, Frames, RawFrame};
+use can_bridge::{Drives, Frames, Master, RawFrame};
 use policy_core::TrackCommand;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -77,11 +77,26 @@ pub struct BusLatencies {
     pub drive_to_bridge_ms: Vec<f64>,
 }
 
+/// Who answers the bridge on the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DriveSide {
+    /// Simulated drives in this process, on their own socket.
+    Simulated,
+    /// The real drives on the bus: the simulated tracks follow their measured velocities.
+    Real,
+}
+
 pub struct CanLink {
     bridge: Bridge,
     bridge_bus: Arc<CanBus>,
-    drive_bus: CanBus,
+    /// The simulated drives' socket; `None` with real drives.
+    drive_bus: Option<CanBus>,
     drives: Drives,
+    /// Decodes the real drives' feedback (the bridge keeps only counts).
+    feedback_decoder: Master,
+    /// Latest measured sprocket velocities of the real drives.
+    measured: TrackCommand,
     faults: Faults,
     rng: ChaCha8Rng,
     /// Frames read by the drives' socket and not yet delivered (delay), with their due time.
@@ -100,16 +115,29 @@ impl CanLink {
     /// Opens the bridge's socket and the drives' socket on `config.interface`, then runs the
     /// bridge from `start` until the drives are ready; returns the link and the link-clock time
     /// the episode may begin.
-    pub fn open(config: Config, faults: Faults, seed: u64, start: Instant, mut pace: impl FnMut(Instant)) -> Result<(CanLink, Instant), LinkError> {
+    pub fn open(
+        config: Config,
+        drive_side: DriveSide,
+        faults: Faults,
+        seed: u64,
+        start: Instant,
+        mut pace: impl FnMut(Instant),
+    ) -> Result<(CanLink, Instant), LinkError> {
         let bridge_bus = Arc::new(CanBus::open(&config.interface)?);
-        let drive_bus = CanBus::open(&config.interface)?;
+        let drive_bus = match drive_side {
+            DriveSide::Simulated => Some(CanBus::open(&config.interface)?),
+            DriveSide::Real => None,
+        };
         let drives = Drives::new(&config.bus());
+        let feedback_decoder = Master::new(&config.bus());
         let interface = config.interface.clone();
         let mut link = CanLink {
             bridge: Bridge::new(config, bridge_bus.clone()),
             bridge_bus,
             drive_bus,
             drives,
+            feedback_decoder,
+            measured: TrackCommand::STOP,
             faults,
             rng: ChaCha8Rng::seed_from_u64(seed),
             in_flight: VecDeque::new(),
@@ -141,9 +169,14 @@ impl CanLink {
 
     /// The link at `now`: bridge periodic work (resend, watchdog), drive feedback reporting
     /// `measured`, delivery of due frames. Returns what the drives are commanded to follow.
+    /// With real drives it returns their latest measured velocities instead.
     pub fn advance(&mut self, now: Instant, measured: TrackCommand) -> Result<TrackCommand, LinkError> {
         if now >= self.bridge.next_deadline() {
             self.bridge.tick(now, &mut self.events)?;
+        }
+        if self.drive_bus.is_none() {
+            self.pump_real_drives(now)?;
+            return Ok(self.measured);
         }
         if now >= self.next_feedback {
             let frames = self.drives.feedback(measured, FEEDBACK_PERIOD.as_secs_f32());
@@ -162,9 +195,12 @@ impl CanLink {
         Ok(self.drives.setpoint())
     }
 
-    /// What the drives follow now.
+    /// What the simulated drives follow now (real drives: their last measured velocities).
     pub fn setpoint(&self) -> TrackCommand {
-        self.drives.setpoint()
+        match self.drive_bus {
+            Some(_) => self.drives.setpoint(),
+            None => self.measured,
+        }
     }
 
     /// The bridge's shutdown stops (wall-clock spaced), delivered to the drives.
@@ -189,17 +225,41 @@ impl CanLink {
     }
 
     fn send_from_drives(&mut self, frame: &RawFrame) -> Result<(), LinkError> {
-        self.drive_bus.send(frame)?;
+        let Some(drive_bus) = &self.drive_bus else { return Ok(()) };
+        drive_bus.send(frame)?;
         self.counts.sent_by_drives += 1;
         self.drive_frames_sent_at.push_back(Instant::now());
         Ok(())
     }
 
+    /// Real drives: reads whatever they sent, without waiting.
+    fn pump_real_drives(&mut self, now: Instant) -> Result<(), LinkError> {
+        while let Some(received) = self.bridge_bus.recv(Duration::ZERO)? {
+            self.counts.read_by_bridge += 1;
+            if let Received::Data(frame) = &received {
+                if let Ok(Some(feedback)) = self.feedback_decoder.receive(frame) {
+                    if let Some(rad_s) = feedback.sprocket_rad_s {
+                        match feedback.side {
+                            can_bridge::Side::Right => self.measured.right_rad_s = rad_s,
+                            can_bridge::Side::Left => self.measured.left_rad_s = rad_s,
+                        }
+                    }
+                }
+            }
+            self.bridge.receive(&received, now, &mut self.events);
+        }
+        Ok(())
+    }
+
     /// Moves every frame sent so far to the other side and delivers the due ones.
     fn pump(&mut self, now: Instant) -> Result<(), LinkError> {
+        if self.drive_bus.is_none() {
+            return self.pump_real_drives(now);
+        }
         loop {
             while self.counts.read_by_drives < self.bridge.stats().frames_sent {
-                let Some(received) = self.drive_bus.recv(DELIVERY_TIMEOUT)? else {
+                let read = self.drive_bus.as_ref().map(|bus| bus.recv(DELIVERY_TIMEOUT)).transpose()?;
+                let Some(received) = read.flatten() else {
                     return Err(self.lost("bridge -> drives"));
                 };
                 self.counts.read_by_drives += 1;

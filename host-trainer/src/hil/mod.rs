@@ -25,7 +25,7 @@ use crate::env::{EndReason, Env, EnvError, Segment, Start};
 use crate::eval::{load_scenario, write_json};
 use crate::scenario::ScenarioError;
 use crate::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
-use link::{BusLatencies, CanLink, Faults, FrameCounts, LinkError};
+use link::{BusLatencies, CanLink, DriveSide, Faults, FrameCounts, LinkError};
 use runner::{PolicyRunner, RunnerError, RunnerKind, RunnerThread};
 
 /// After the policy runner is stopped the episode goes on this long, to watch the tracks stop.
@@ -102,6 +102,10 @@ pub struct HilArgs {
     /// Its interface is replaced by --bus.
     #[arg(long)]
     pub bridge_config: Option<PathBuf>,
+    /// Who answers the bridge: simulated drives, or the real drives on the bus (real time only;
+    /// the simulated tracks then follow their measured velocities).
+    #[arg(long, value_enum, default_value = "simulated")]
+    pub drives: DriveSide,
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: Mode,
     #[arg(long, default_value = "D3")]
@@ -145,6 +149,10 @@ pub enum HilError {
     Link(#[from] LinkError),
     #[error("--{0} needs a CAN bus (--bus IFACE): without one nothing would catch the fault")]
     FaultNeedsBus(&'static str),
+    #[error("--drives real needs a CAN bus and --mode realtime (real drives do not wait for the simulation)")]
+    RealDrivesNeedRealtimeBus,
+    #[error("--{0} acts on the simulated drives: it cannot be used with --drives real")]
+    FaultNeedsSimulatedDrives(&'static str),
     #[error("--drop-fraction must be within 0..1, got {0}")]
     DropFraction(f64),
     #[error("cannot write {path}: {source}")]
@@ -244,6 +252,7 @@ pub struct HilReport {
     pub board: Option<&'static str>,
     pub bus: String,
     pub protocol: Option<&'static str>,
+    pub drives: DriveSide,
     pub mode: Mode,
     pub faults: Faults,
     pub outcome: HilOutcome,
@@ -348,6 +357,16 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
             return Err(HilError::FaultNeedsBus(name));
         }
     }
+    if args.drives == DriveSide::Real {
+        if !on_bus || args.mode != Mode::Realtime {
+            return Err(HilError::RealDrivesNeedRealtimeBus);
+        }
+        for (name, set) in [("drop-fraction", args.drop_fraction > 0.0), ("delay-ms", args.delay_ms > 0)] {
+            if set {
+                return Err(HilError::FaultNeedsSimulatedDrives(name));
+            }
+        }
+    }
     let scenario = load_scenario(args.scenario.as_deref())?;
     let physics_dt_s = 1.0 / scenario.physics.rate_hz;
     let policy_path = args.policy.clone().unwrap_or_else(|| default_policy_path(false));
@@ -370,7 +389,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
             return Err(HilError::ProtocolMismatch { path: path.display().to_string(), found: config.protocol.name(), wanted: protocol.name() });
         }
         config.interface = args.bus.clone();
-        let (link, ready_at) = CanLink::open(config, faults, args.seed, Instant::now(), pace_realtime(args.mode))?;
+        let (link, ready_at) = CanLink::open(config, args.drives, faults, args.seed, Instant::now(), pace_realtime(args.mode))?;
         (Link::Can(Box::new(link)), ready_at)
     } else {
         (Link::Direct(TrackCommand::STOP), Instant::now())
@@ -504,6 +523,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
         board,
         bus: args.bus.clone(),
         protocol: on_bus.then(|| protocol.name()),
+        drives: args.drives,
         mode: args.mode,
         faults,
         outcome: HilOutcome {

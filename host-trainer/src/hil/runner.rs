@@ -15,10 +15,12 @@ use policy_core::{Action, Observation};
 use crate::eval::Controller;
 use crate::trained::{PolicyFile, TrainedController};
 
-/// Status requests sent while the firmware boots (its UART drops bytes until it is enabled).
-const HANDSHAKE_ATTEMPTS: usize = 40;
+/// Status requests (500 ms apart) sent while the firmware boots (its UART drops bytes until it is enabled).
+const HANDSHAKE_ATTEMPTS: usize = 60;
+/// QEMU starts tried before giving up (see `PolicyRunner::firmware`).
+const QEMU_START_ATTEMPTS: usize = 3;
 /// How long a firmware decision may take. The link client's socket times out after 500 ms, but
-/// QEMU inside the vcan VM (emulation in emulation) can be slower than that on a loaded machine.
+/// QEMU inside the vcan VM (emulation in emulation) takes ~500 ms per decision on a loaded machine.
 const FIRMWARE_REPLY_TIMEOUT: Duration = Duration::from_secs(20);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -83,9 +85,18 @@ impl PolicyRunner {
                 precision: precision_name,
             });
         }
-        let mut link = QemuLink::start(&image)?;
-        link.client.handshake(HANDSHAKE_ATTEMPTS)?;
-        Ok(PolicyRunner::Firmware { link: Box::new(link), next_seq: 0 })
+        // QEMU inside the vcan VM sometimes misses QemuLink's 10 s window to open its socket.
+        let mut started = QemuLink::start(&image);
+        for _ in 1..QEMU_START_ATTEMPTS {
+            if !matches!(started, Err(QemuError::Connect(_))) {
+                break;
+            }
+            started = QemuLink::start(&image);
+        }
+        let mut link = Box::new(started?);
+        let mut next_seq = 0;
+        firmware_handshake(&mut link, &mut next_seq)?;
+        Ok(PolicyRunner::Firmware { link, next_seq })
     }
 
     /// Empties the state stack for a new episode.
@@ -109,6 +120,32 @@ impl PolicyRunner {
             },
         }
     }
+}
+
+/// Waits until the board answers a status request. Unlike `LinkClient::handshake` it skips the
+/// late replies to earlier attempts, which a slow (nested) QEMU produces.
+fn firmware_handshake(link: &mut QemuLink, next_seq: &mut u16) -> Result<(), RunnerError> {
+    let mut last = ClientError::Timeout;
+    for _ in 0..HANDSHAKE_ATTEMPTS {
+        // Bytes sent before the UART was enabled are lost: a delimiter ends any partial frame.
+        link.client.send_raw(&[policy_core::link::DELIMITER])?;
+        *next_seq = next_seq.wrapping_add(1);
+        let seq = *next_seq;
+        link.client.send(&Request::Status { seq })?;
+        loop {
+            match link.client.read_reply() {
+                Ok(Reply::Status { seq: s, .. }) if s == seq => return Ok(()),
+                // A reply to an earlier attempt, or a refusal of boot-time garbage: read on.
+                Ok(_) | Err(ClientError::BadReply(_)) => continue,
+                Err(e @ ClientError::Timeout) => {
+                    last = e;
+                    break;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
+    }
+    Err(last.into())
 }
 
 /// One firmware request, waiting up to FIRMWARE_REPLY_TIMEOUT for its reply.
