@@ -231,6 +231,8 @@ pub fn record_golden(weights: &[u8], source: GoldenSource, observations: &[(bool
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum GoldenOrigin {
     Env(PathBuf),
+    /// Simulated episodes shipped beside the shipped policy (`host-trainer golden`).
+    Shipped(PathBuf),
     Synthetic { seed: u64 },
 }
 
@@ -238,6 +240,7 @@ impl fmt::Display for GoldenOrigin {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Env(p) => write!(f, "{} (from ${GOLDEN_ENV})", p.display()),
+            Self::Shipped(p) => write!(f, "{} (simulated episodes of the shipped policy)", p.display()),
             Self::Synthetic { seed } => write!(
                 f,
                 "synthetic observations, seed {seed:#x}, actions from the host's policy-core"
@@ -246,14 +249,14 @@ impl fmt::Display for GoldenOrigin {
     }
 }
 
-/// `$CRAWLER_GOLDEN` if set (checked against `weights`), else a synthetic golden file.
+/// `$CRAWLER_GOLDEN` if set, else the shipped policy's `.golden` file beside it, else a synthetic
+/// golden file. A file is checked against `weights`: a stale golden file is an error.
 pub fn select_golden(weights: &Weights) -> Result<(Vec<u8>, GoldenOrigin), FixtureError> {
     let invalid = |path: &Path, error| FixtureError::InvalidGolden {
         path: path.to_path_buf(),
         error,
     };
-    if let Some(path) = std::env::var_os(GOLDEN_ENV).filter(|p| !p.is_empty()) {
-        let path = PathBuf::from(path);
+    let from_file = |path: PathBuf, origin: GoldenOrigin| {
         let bytes = std::fs::read(&path).map_err(|source| FixtureError::Read {
             path: path.clone(),
             source,
@@ -262,7 +265,17 @@ pub fn select_golden(weights: &Weights) -> Result<(Vec<u8>, GoldenOrigin), Fixtu
         parsed
             .check_weights(&weights.bytes)
             .map_err(|e| invalid(&path, e))?;
-        return Ok((bytes, GoldenOrigin::Env(path)));
+        Ok((bytes, origin))
+    };
+    if let Some(path) = std::env::var_os(GOLDEN_ENV).filter(|p| !p.is_empty()) {
+        let path = PathBuf::from(path);
+        return from_file(path.clone(), GoldenOrigin::Env(path));
+    }
+    if let WeightsOrigin::Shipped(weights_path) = &weights.origin {
+        let path = weights_path.with_extension("golden");
+        if path.exists() {
+            return from_file(path.clone(), GoldenOrigin::Shipped(path));
+        }
     }
     let network =
         Network::from_bytes(&weights.bytes).map_err(|error| FixtureError::InvalidWeights {

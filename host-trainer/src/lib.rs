@@ -5,6 +5,7 @@ pub mod bench;
 pub mod dqn;
 pub mod env;
 pub mod eval;
+pub mod golden;
 pub mod hil;
 pub mod replay;
 pub mod scenario;
