@@ -212,11 +212,12 @@ pub struct Latencies {
     pub feedback: Option<LatencySummary>,
 }
 
-/// Whether the drives followed the action table's speeds bit for bit (lockstep, no faults).
+/// Whether the drives followed the action table's speeds exactly (lockstep, no faults). A mirrored
+/// drive turns 0 into -0.0, which equals 0 and moves the simulation identically.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct CommandFidelity {
     pub commands: u32,
-    /// Commands the drives followed with a different bit pattern than the action table's.
+    /// Commands the drives followed at a different speed than the action table's.
     pub inexact: u32,
     pub max_abs_error_rad_s: f32,
 }
@@ -337,10 +338,6 @@ fn drive_command(drive: crate::sim::motor::DriveState) -> TrackCommand {
     TrackCommand::new(drive.right_rad_s, drive.left_rad_s)
 }
 
-fn bits(command: TrackCommand) -> (u32, u32) {
-    (command.right_rad_s.to_bits(), command.left_rad_s.to_bits())
-}
-
 /// Runs one host-in-the-loop episode.
 pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     let wall_start = Instant::now();
@@ -441,7 +438,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
                 last_command_s = step_start_s;
                 fidelity.commands += 1;
                 let followed = link.setpoint();
-                if faults == Faults::default() && bits(followed) != bits(command) {
+                if faults == Faults::default() && followed != command {
                     fidelity.inexact += 1;
                 }
                 fidelity.max_abs_error_rad_s = fidelity
