@@ -7,6 +7,7 @@ pub mod env;
 pub mod eval;
 pub mod golden;
 pub mod hil;
+pub mod quantise;
 pub mod replay;
 pub mod scenario;
 pub mod sim;

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use host_trainer::{bench, eval, golden, hil, replay, train};
+use host_trainer::{bench, eval, golden, hil, quantise, replay, train};
 
 #[derive(Debug, Parser)]
 #[command(name = "host-trainer", about = "Crawler-over-sphere simulation: evaluation, replay, benchmarks")]
@@ -22,6 +22,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Train a DQN policy (one network over D1-D5, or one per segment).
     Train(train::TrainArgs),
+    /// Write the int8 file of an f32 policy, calibrated on states it visits in simulation.
+    Quantise(quantise::QuantiseArgs),
     /// Record simulated episodes of a policy as a golden file for the firmware self-test.
     Golden(golden::GoldenArgs),
     /// Host-in-the-loop: one episode with the policy (in process or firmware in QEMU) over CAN.
@@ -35,6 +37,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(&args).map_err(Into::into),
         Command::Train(args) => train::run(&args).map_err(Into::into),
         Command::Golden(args) => golden::run(&args),
+        Command::Quantise(args) => quantise::run(&args),
         Command::Hil(args) => hil::run(&args).map_err(Into::into),
     };
     match result {
