@@ -5,4 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo test --release -p host-trainer --lib dqn::
-cargo test --release -p host-trainer --test dqn_network --test dqn_training --test dqn_shipped_policy -- --test-threads 2
+# One test at a time: burn's seed is global to the process, so two trainers initialising
+# networks concurrently interleave its draws and a resumed run no longer equals a straight one.
+cargo test --release -p host-trainer --test dqn_network --test dqn_training --test dqn_shipped_policy -- --test-threads 1
