@@ -508,8 +508,10 @@ fn garbage_frames_are_counted_and_ignored_while_commands_flow() {
     }
     injector.send(&good).unwrap();
     let random_frames = 200;
+    // Extended (29-bit) random ids: a random standard id would hit the bridge's own command id
+    // 0x100 about once in ten runs and be mistaken for a frame the bridge sent.
     let cangen = Command::new("cangen")
-        .args([iface().as_str(), "-n", &random_frames.to_string(), "-g", "1", "-I", "r", "-L", "r", "-D", "r"])
+        .args([iface().as_str(), "-n", &random_frames.to_string(), "-g", "1", "-e", "-I", "r", "-L", "r", "-D", "r"])
         .status()
         .expect("cangen (can-utils) is needed");
     assert!(cangen.success());
