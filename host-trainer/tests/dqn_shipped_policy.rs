@@ -72,9 +72,14 @@ fn shipped_policy_figures() {
     println!("int8 action agreement {:.2}% on {compared} states; D3 median steps {d3_median:?} (paper {PAPER_D3_STEPS})", agreement * 100.0);
     println!("acceptance: {acceptance}");
 
-    // Asserted: what the shipped policy must keep doing. The went-over, int8 and
-    // agreement targets are not met by this policy (see policies/README.md); they are recorded
-    // above, not asserted, so CI tracks them without failing on a known shortfall.
+    // Asserted: what the shipped policy must keep doing. The went-over target (and the
+    // int8 went-over staying within 2 points) is not met by this policy (see policies/README.md);
+    // it is recorded above, not asserted, so CI tracks it without failing on a known shortfall.
+    assert!(agreement >= 0.99, "int8 and f32 pick the same action on {:.2}% of {compared} visited states (< 99%)", agreement * 100.0);
+    for (f, q) in pairs() {
+        let gap = (rate(f.reached) - rate(q.reached)).abs();
+        assert!(gap <= 0.02, "{}: int8 reached the goal {:.0} points away from f32", f.segment, gap * 100.0);
+    }
     for f in &f32_report.segments {
         assert!(rate(f.reached) >= 0.90, "{}: f32 reached the goal in {:.0}% (< 90%)", f.segment, rate(f.reached) * 100.0);
     }

@@ -114,10 +114,15 @@ impl FileParts<'_> {
     }
 }
 
-/// Largest |value| mapped to the int8 code 127 (weights and inputs).
-const INT8_MAX: f32 = 127.0;
-/// Integer units per Q-value range at the output: plenty of resolution for the argmax.
-const OUTPUT_CODES: f64 = (1u32 << 20) as f64;
+/// Largest hidden-layer weight code: int8, symmetric.
+const WEIGHT_MAX: f64 = 127.0;
+/// Largest output-layer weight code: int16, symmetric.
+const OUTPUT_WEIGHT_MAX: f64 = i16::MAX as f64;
+/// The code of the largest value an activation reaches on the calibration inputs: half the
+/// 16-bit range, so states beyond the calibration set have 2x headroom before they saturate.
+const CALIBRATED_ACTIVATION_CODE: f64 = 16384.0;
+/// GPTQ's damping: this fraction of the mean of H's diagonal is added to the diagonal.
+const GPTQ_DAMPING: f64 = 0.01;
 
 impl FloatNetwork {
     /// The f32 weights file.
@@ -172,79 +177,183 @@ impl FloatNetwork {
         all
     }
 
-    /// The int8 weights file: symmetric per-output-channel weight scales, activation scales from
-    /// the largest value each layer reaches on `calibration` inputs (raw network inputs, e.g. state
-    /// stacks visited in episodes), and integer requantisation between layers.
+    /// The same argmax with the output layer's mean over actions removed: every output minus
+    /// their average is a shift common to all actions, so the greedy action is unchanged, and
+    /// the remaining weights span only the differences between actions, which int8 then resolves.
+    fn with_centred_output(&self) -> Self {
+        let mut centred = self.clone();
+        if let Some(last) = centred.layers.last_mut() {
+            let n = last.d_out as f32;
+            for i in 0..last.d_in {
+                let mean = (0..last.d_out).map(|j| last.weights[j * last.d_in + i]).sum::<f32>() / n;
+                for j in 0..last.d_out {
+                    last.weights[j * last.d_in + i] -= mean;
+                }
+            }
+            let mean = last.bias.iter().sum::<f32>() / n;
+            last.bias.iter_mut().for_each(|b| *b -= mean);
+        }
+        centred
+    }
+
+    /// The int8 weights file (see `Precision::Int8`). Activation scales come from the largest
+    /// value each layer reaches on `calibration` inputs (raw network inputs, e.g. state stacks
+    /// visited in episodes). Hidden layers get per-output-channel int8 weights chosen by GPTQ on
+    /// those inputs; the output layer, centred (`with_centred_output`), gets int16 weights with one
+    /// scale, because the Q-values of a trained policy differ between actions by a fraction of a
+    /// percent and int8 rounding there alone flips about one greedy action in twenty.
     pub fn quantise<I: AsRef<[f32]>>(&self, calibration: &[I]) -> Result<Vec<u8>, QuantiseError> {
         self.encode().map_err(QuantiseError::Invalid)?;
         if calibration.is_empty() {
             return Err(QuantiseError::NoCalibrationInputs);
         }
-        let d_in = self.input_offset.len();
-        let mut max_abs = alloc::vec![0.0f64; self.layers.len() + 1];
+        let net = self.with_centred_output();
+        let d_in = net.input_offset.len();
+        let mut max_abs = alloc::vec![0.0f64; net.layers.len()];
+        let mut layer_inputs = Vec::with_capacity(calibration.len());
         for (index, input) in calibration.iter().enumerate() {
             let input = input.as_ref();
             if input.len() != d_in || !input.iter().all(|v| v.is_finite()) {
                 return Err(QuantiseError::BadCalibrationInput { index });
             }
-            for (m, layer_out) in max_abs.iter_mut().zip(self.activations(input)) {
-                *m = layer_out.iter().fold(*m, |m, v| m.max(v.abs()));
+            let activations = net.activations(input);
+            for (m, layer_in) in max_abs.iter_mut().zip(&activations) {
+                *m = layer_in.iter().fold(*m, |m, v| m.max(v.abs()));
             }
+            layer_inputs.push(activations.into_iter().next().unwrap_or_default());
         }
-        // Real value of one integer step at every layer boundary; the last one is the Q-value unit.
-        let last = self.layers.len();
-        let step: Vec<f64> = max_abs
-            .iter()
-            .enumerate()
-            .map(|(k, &m)| {
-                let codes = match k {
-                    0 => INT8_MAX as f64,
-                    k if k == last => OUTPUT_CODES,
-                    _ => crate::network::HIDDEN_MAX as f64,
-                };
-                if m > 0.0 { m / codes } else { 1.0 }
-            })
-            .collect();
-        let layers = self
-            .layers
-            .iter()
-            .enumerate()
-            .map(|(l, layer)| {
-                let mut blobs = LayerBlobs {
-                    d_in: layer.d_in,
-                    d_out: layer.d_out,
-                    weights: Vec::with_capacity(layer.weights.len()),
-                    bias: Vec::new(),
-                    multiplier: Vec::new(),
-                    shift: Vec::new(),
-                };
-                let (mut bias, mut multiplier) = (Vec::new(), Vec::new());
-                for row in layer.weights.chunks(layer.d_in) {
-                    let w_max = row.iter().fold(0.0f32, |m, w| m.max(w.abs()));
-                    let w_step = if w_max > 0.0 { w_max as f64 / INT8_MAX as f64 } else { 1.0 };
-                    blobs.weights.extend(row.iter().map(|&w| (libm::round(w as f64 / w_step) as i8) as u8));
-                    let acc_step = step[l] * w_step;
-                    let j = bias.len();
-                    bias.push(libm::round(layer.bias[j] as f64 / acc_step).clamp(i32::MIN as f64, i32::MAX as f64) as i32);
-                    let (m, s) = quantised_multiplier(acc_step / step[l + 1]);
-                    multiplier.push(m);
-                    blobs.shift.push(s);
-                }
-                blobs.bias = i32_bytes(&bias);
-                blobs.multiplier = i32_bytes(&multiplier);
-                blobs
-            })
-            .collect();
+        // Real value of one activation code at each layer's input.
+        let step: Vec<f64> = max_abs.iter().map(|&m| if m > 0.0 { m / CALIBRATED_ACTIVATION_CODE } else { 1.0 }).collect();
+        let (output, hidden) = net.layers.split_last().ok_or(QuantiseError::Invalid(WeightsError::NoLayers))?;
+        let mut layers = Vec::with_capacity(net.layers.len());
+        for (layer, &step_in) in hidden.iter().zip(&step) {
+            let step_out = step[layers.len() + 1];
+            let (codes, w_steps) = gptq(layer, &layer_inputs);
+            let (mut bias, mut multiplier, mut shift) = (Vec::new(), Vec::new(), Vec::new());
+            for (&b, &w_step) in layer.bias.iter().zip(&w_steps) {
+                let acc_step = step_in * w_step;
+                bias.push(libm::round(b as f64 / acc_step).clamp(i32::MIN as f64, i32::MAX as f64) as i32);
+                let (m, s) = quantised_multiplier(acc_step / step_out);
+                multiplier.push(m);
+                shift.push(s);
+            }
+            // The next layer is calibrated on what this quantised layer gives.
+            layer_inputs = layer_inputs
+                .iter()
+                .map(|x| {
+                    let rows = codes.chunks(layer.d_in).zip(&w_steps).zip(&layer.bias);
+                    rows.map(|((row, w_step), &b)| (b as f64 + w_step * row.iter().zip(x).map(|(&q, x)| q as f64 * x).sum::<f64>()).max(0.0)).collect()
+                })
+                .collect();
+            layers.push(LayerBlobs {
+                d_in: layer.d_in,
+                d_out: layer.d_out,
+                weights: codes.iter().map(|&q| q as u8).collect(),
+                bias: i32_bytes(&bias),
+                multiplier: i32_bytes(&multiplier),
+                shift,
+            });
+        }
+        let step_in = step[hidden.len()];
+        let w_max = output.weights.iter().fold(0.0f32, |m, w| m.max(w.abs())) as f64;
+        let w_step = if w_max > 0.0 { w_max / OUTPUT_WEIGHT_MAX } else { 1.0 };
+        let acc_step = step_in * w_step;
+        let limit = (1i64 << 62) as f64;
+        layers.push(LayerBlobs {
+            d_in: output.d_in,
+            d_out: output.d_out,
+            weights: output.weights.iter().flat_map(|&w| (libm::round(w as f64 / w_step) as i16).to_le_bytes()).collect(),
+            bias: output.bias.iter().flat_map(|&b| (libm::round(b as f64 / acc_step).clamp(-limit, limit) as i64).to_le_bytes()).collect(),
+            multiplier: Vec::new(),
+            shift: Vec::new(),
+        });
         FileParts {
             precision: Precision::Int8,
-            network: self,
+            network: &net,
             input_quant_scale: (1.0 / step[0]) as f32,
-            output_scale: step[last] as f32,
+            output_scale: acc_step as f32,
             layers,
         }
         .encode()
         .map_err(QuantiseError::Invalid)
     }
+}
+
+/// GPTQ (Frantar et al., 2022, with its "act-order"): each row's weights are rounded one input at
+/// a time, inputs with the most energy first, and each rounding error is spread over the inputs
+/// not yet rounded through the inverse of H = sum of x x^T over `inputs`. That minimises the
+/// error of the layer's outputs on those inputs, not of each weight. Returns the int8 codes
+/// (output-major) and each row's weight step (its largest |weight| / 127).
+fn gptq(layer: &DenseLayer, inputs: &[Vec<f64>]) -> (Vec<i8>, Vec<f64>) {
+    let d = layer.d_in;
+    let mut h = alloc::vec![0.0f64; d * d];
+    for x in inputs {
+        for (i, &xi) in x.iter().enumerate().filter(|(_, xi)| **xi != 0.0) {
+            for (k, &xk) in x.iter().enumerate() {
+                h[i * d + k] += xi * xk;
+            }
+        }
+    }
+    let mean_diagonal = (0..d).map(|i| h[i * d + i]).sum::<f64>() / d as f64;
+    let damping = if mean_diagonal > 0.0 { GPTQ_DAMPING * mean_diagonal } else { 1.0 };
+    let mut order: Vec<usize> = (0..d).collect();
+    order.sort_by(|&a, &b| h[b * d + b].total_cmp(&h[a * d + a]));
+    let permuted: Vec<f64> = (0..d * d).map(|ik| h[order[ik / d] * d + order[ik % d]] + if ik / d == ik % d { damping } else { 0.0 }).collect();
+    // U, upper triangular with U^T U = H^-1 (in the permuted order).
+    let u = transpose(&cholesky(&inverse_spd(&permuted, d), d), d);
+    let mut codes = alloc::vec![0i8; layer.d_out * d];
+    let mut steps = Vec::with_capacity(layer.d_out);
+    for (j, row) in layer.weights.chunks(d).enumerate() {
+        let w_max = row.iter().fold(0.0f32, |m, w| m.max(w.abs())) as f64;
+        let w_step = if w_max > 0.0 { w_max / WEIGHT_MAX } else { 1.0 };
+        let mut w: Vec<f64> = order.iter().map(|&i| row[i] as f64).collect();
+        for p in 0..d {
+            let q = libm::round(w[p] / w_step).clamp(-WEIGHT_MAX, WEIGHT_MAX);
+            codes[j * d + order[p]] = q as i8;
+            let error = (w[p] - q * w_step) / u[p * d + p];
+            for k in p + 1..d {
+                w[k] -= error * u[p * d + k];
+            }
+        }
+        steps.push(w_step);
+    }
+    (codes, steps)
+}
+
+/// Lower-triangular L with L L^T = `a` (symmetric positive definite, n x n, row-major).
+fn cholesky(a: &[f64], n: usize) -> Vec<f64> {
+    let mut l = alloc::vec![0.0f64; n * n];
+    for i in 0..n {
+        for j in 0..=i {
+            let sum: f64 = (0..j).map(|k| l[i * n + k] * l[j * n + k]).sum();
+            l[i * n + j] = if i == j { libm::sqrt((a[i * n + i] - sum).max(f64::MIN_POSITIVE)) } else { (a[i * n + j] - sum) / l[j * n + j] };
+        }
+    }
+    l
+}
+
+/// The inverse of a symmetric positive definite matrix, through its Cholesky factor.
+fn inverse_spd(a: &[f64], n: usize) -> Vec<f64> {
+    let l = cholesky(a, n);
+    // Columns of L^-1 by forward substitution, then A^-1 = L^-T L^-1.
+    let mut l_inv = alloc::vec![0.0f64; n * n];
+    for c in 0..n {
+        for i in c..n {
+            let sum: f64 = (c..i).map(|k| l[i * n + k] * l_inv[k * n + c]).sum();
+            l_inv[i * n + c] = (if i == c { 1.0 } else { 0.0 } - sum) / l[i * n + i];
+        }
+    }
+    let mut inv = alloc::vec![0.0f64; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            inv[i * n + j] = (i.max(j)..n).map(|k| l_inv[k * n + i] * l_inv[k * n + j]).sum();
+        }
+    }
+    inv
+}
+
+fn transpose(a: &[f64], n: usize) -> Vec<f64> {
+    (0..n * n).map(|ij| a[(ij % n) * n + ij / n]).collect()
 }
 
 /// `real` as multiplier * 2^-shift with the multiplier in [2^30, 2^31) and shift in [1, 62]

@@ -4,7 +4,7 @@ use core::fmt;
 
 use crate::action::{Action, N_ACTIONS};
 use crate::observation::OBS_LEN;
-use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at};
+use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at, i64_at};
 
 /// One dense layer, borrowed from the weights file.
 #[derive(Clone, Copy)]
@@ -111,7 +111,13 @@ impl<'a> Network<'a> {
                 multiplier: raw.multiplier.checked()?,
                 shift: raw.shift.checked()?,
             };
-            if int8 {
+            if int8 && l + 1 == body.layers.len() {
+                // The output layer: 16-bit weights, 64-bit biases, no requantisation.
+                check_len(raw.weights, d_in * d_out * 2, layer, Field::Weights)?;
+                check_len(raw.bias, d_out * 8, layer, Field::Bias)?;
+                check_len(raw.multiplier, 0, layer, Field::Multiplier)?;
+                check_len(raw.shift, 0, layer, Field::Shift)?;
+            } else if int8 {
                 check_len(raw.weights, d_in * d_out, layer, Field::Weights)?;
                 check_len(raw.bias, d_out * 4, layer, Field::Bias)?;
                 check_len(raw.multiplier, d_out * 4, layer, Field::Multiplier)?;
@@ -186,7 +192,7 @@ impl<'a> Network<'a> {
 
     /// The int8 network's raw integer outputs (exact, comparable across machines).
     /// `None` for an f32 network.
-    pub fn q_values_int8(&self, input: &[f32]) -> Result<Option<[i32; N_ACTIONS]>, InputLengthError> {
+    pub fn q_values_int8(&self, input: &[f32]) -> Result<Option<[i64; N_ACTIONS]>, InputLengthError> {
         self.check_input(input)?;
         Ok((self.precision == Precision::Int8).then(|| self.forward_int8(input)))
     }
@@ -232,31 +238,29 @@ impl<'a> Network<'a> {
         q
     }
 
-    fn forward_int8(&self, input: &[f32]) -> [i32; N_ACTIONS] {
-        // Activations are 8-bit (inputs -127..=127, ReLU outputs 0..=255), held as i16 so one
-        // kernel serves both and DSP cores can multiply them in pairs.
+    fn forward_int8(&self, input: &[f32]) -> [i64; N_ACTIONS] {
+        // 16-bit activations: inputs -32767..=32767, ReLU outputs 0..=32767.
         let mut a = [0i16; MAX_WIDTH];
         let mut b = [0i16; MAX_WIDTH];
         for (i, x) in a[..input.len()].iter_mut().enumerate() {
-            *x = quantise_input(self.normalised(input, i) * self.input_quant_scale) as i16;
+            *x = quantise_input(self.normalised(input, i) * self.input_quant_scale);
         }
-        let mut q = [0i32; N_ACTIONS];
-        let last = self.layers.len() - 1;
+        let (output, hidden) = self.layers.split_last().expect("validated: at least one layer");
         // Overwritten by every layer: zeroed once.
         let mut products = [0i32; MAX_WIDTH];
-        for (l, layer) in self.layers.iter().enumerate() {
+        for layer in hidden {
             crate::int8_kernel::matvec(layer.weights, &a[..layer.d_in], &mut products[..layer.d_out]);
             for j in 0..layer.d_out {
                 let acc = i32_at(layer.bias, j).wrapping_add(products[j]);
-                let scaled = requantise(acc, i32_at(layer.multiplier, j), layer.shift[j]);
-                if l == last {
-                    q[j] = scaled;
-                } else {
-                    // ReLU and saturation in one clamp.
-                    b[j] = scaled.clamp(0, HIDDEN_MAX as i32) as i16;
-                }
+                // ReLU and saturation in one clamp.
+                b[j] = requantise(acc, i32_at(layer.multiplier, j), layer.shift[j]).clamp(0, ACTIVATION_MAX as i32) as i16;
             }
             core::mem::swap(&mut a, &mut b);
+        }
+        let mut q = [0i64; N_ACTIONS];
+        for (j, q) in q.iter_mut().enumerate() {
+            let row = &output.weights[j * output.d_in * 2..(j + 1) * output.d_in * 2];
+            *q = i64_at(output.bias, j).wrapping_add(dot_i16(row, &a[..output.d_in]));
         }
         q
     }
@@ -279,13 +283,20 @@ fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
     crate::f32_kernel::dot(row, x)
 }
 
-/// Largest hidden activation code: ReLU outputs use the full unsigned 8-bit range.
-pub const HIDDEN_MAX: u8 = u8::MAX;
+/// The output layer's product: 16-bit weights (little-endian bytes) times 16-bit activations,
+/// summed in i64 (2^15 x 2^15 x MAX_WIDTH cannot overflow it). 1,152 of the 66,944 MACs: the
+/// plain loop is fast enough everywhere.
+fn dot_i16(row: &[u8], x: &[i16]) -> i64 {
+    row.chunks_exact(2).zip(x).map(|(w, &x)| i16::from_le_bytes([w[0], w[1]]) as i64 * x as i64).sum()
+}
 
-/// Round to nearest and saturate to the symmetric int8 range (-127..=127).
-fn quantise_input(scaled: f32) -> i8 {
+/// Largest activation code, and the symmetric input range -ACTIVATION_MAX..=ACTIVATION_MAX.
+pub const ACTIVATION_MAX: i16 = i16::MAX;
+
+/// Round to nearest and saturate to the symmetric 16-bit range.
+fn quantise_input(scaled: f32) -> i16 {
     // Casting a float to an integer saturates and maps NaN to 0 in Rust.
-    (libm::roundf(scaled) as i32).clamp(-127, 127) as i8
+    (libm::roundf(scaled) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16
 }
 
 /// acc * multiplier * 2^-shift, rounded half up, saturated to i32: the TFLite Micro / CMSIS-NN

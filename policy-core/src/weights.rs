@@ -14,7 +14,7 @@ use crate::observation::OBS_LEN;
 /// First four bytes of every weights file.
 pub const MAGIC: [u8; 4] = *b"CRWL";
 /// The only format version this build reads.
-pub const FORMAT_VERSION: u16 = 1;
+pub const FORMAT_VERSION: u16 = 2;
 /// Most layers a network may have (the default has 5).
 pub const MAX_LAYERS: usize = 8;
 /// Widest layer input or output a network may have; bounds the forward pass's stack buffers.
@@ -27,9 +27,12 @@ const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 pub enum Precision {
     /// f32 weights and biases, f32 arithmetic.
     F32,
-    /// int8 weights, 8-bit activations (inputs -127..=127, ReLU outputs 0..=255), int32 biases
-    /// and accumulators, per-output-channel requantisation (multiplier + shift): no floating
-    /// point between the quantised input and the integer Q-values.
+    /// Integer inference with int8 weights (TFLite's "16x8" scheme): 16-bit activations (inputs
+    /// -32767..=32767, ReLU outputs 0..=32767); hidden layers have int8 weights, int32 biases and
+    /// accumulators and per-output-channel requantisation (multiplier + shift); the output layer
+    /// has int16 weights with one scale, int64 biases and accumulators, and no requantisation:
+    /// the greedy action is the argmax of its accumulators. No floating point between the
+    /// quantised input and the integer Q-values.
     Int8,
 }
 
@@ -49,7 +52,7 @@ pub(crate) struct Body<'a> {
     pub input_scale: Blob<'a>,
     /// Int8: quantised input = round(normalised * input_quant_scale). F32: 1.
     pub input_quant_scale: f32,
-    /// Int8: Q-value per unit of the last layer's integer output. F32: 1.
+    /// Int8: Q-value per unit of the output layer's accumulator. F32: 1.
     pub output_scale: f32,
     #[serde(borrow)]
     pub layers: heapless::Vec<LayerBody<'a>, MAX_LAYERS>,
@@ -59,16 +62,16 @@ pub(crate) struct Body<'a> {
 pub(crate) struct LayerBody<'a> {
     pub d_in: u16,
     pub d_out: u16,
-    /// F32: f32 x d_out x d_in. Int8: i8 x d_out x d_in.
+    /// F32: f32 x d_out x d_in. Int8: i8 x d_out x d_in (output layer: i16).
     #[serde(borrow)]
     pub weights: Blob<'a>,
-    /// F32: f32 x d_out. Int8: i32 x d_out, in units of the accumulator.
+    /// F32: f32 x d_out. Int8: i32 x d_out (output layer: i64), in units of the accumulator.
     #[serde(borrow)]
     pub bias: Blob<'a>,
-    /// Int8 only: i32 x d_out, requantisation multiplier in [2^30, 2^31).
+    /// Int8 hidden layers only: i32 x d_out, requantisation multiplier in [2^30, 2^31).
     #[serde(borrow)]
     pub multiplier: Blob<'a>,
-    /// Int8 only: u8 x d_out, requantisation right shift in [1, 62].
+    /// Int8 hidden layers only: u8 x d_out, requantisation right shift in [1, 62].
     #[serde(borrow)]
     pub shift: Blob<'a>,
 }
@@ -266,4 +269,9 @@ pub(crate) fn f32_at(blob: &[u8], index: usize) -> f32 {
 pub(crate) fn i32_at(blob: &[u8], index: usize) -> i32 {
     let b = &blob[index * 4..index * 4 + 4];
     i32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+
+pub(crate) fn i64_at(blob: &[u8], index: usize) -> i64 {
+    let b = &blob[index * 8..index * 8 + 8];
+    i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])
 }

@@ -85,7 +85,7 @@ fn int8_agrees_with_f32_on_realistic_inputs() {
     .unwrap();
     println!("int8 vs f32 argmax agreement: {:.2}%", rate * 100.0);
     // Random networks have many near-ties between Q-values; trained ones are checked in host-trainer.
-    assert!(rate >= 0.98, "agreement {rate}");
+    assert!(rate >= 0.99, "agreement {rate}");
 }
 
 fn policy_core_reports() -> std::path::PathBuf {

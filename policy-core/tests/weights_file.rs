@@ -70,10 +70,11 @@ fn rejects_unknown_version() {
     let mut bytes = small().encode().unwrap();
     // The version follows the 4 magic bytes; postcard writes small integers as one byte.
     assert_eq!(bytes[4] as u16, FORMAT_VERSION);
-    bytes[4] = 2;
+    // Version 1 stored int8 output layers as 8-bit weights: not readable any more.
+    bytes[4] = 1;
     let err = Network::from_bytes(&with_fresh_crc(bytes)).unwrap_err();
-    assert_eq!(err, WeightsError::UnsupportedVersion { found: 2, supported: FORMAT_VERSION });
-    assert!(err.to_string().contains("version 2"));
+    assert_eq!(err, WeightsError::UnsupportedVersion { found: 1, supported: FORMAT_VERSION });
+    assert!(err.to_string().contains("version 1"));
 }
 
 #[test]
