@@ -30,16 +30,27 @@ enum Command {
     Hil(hil::HilArgs),
 }
 
+/// The exit status when the reader of our output went away (`host-trainer eval | head`): that of
+/// a Unix tool ended by SIGPIPE, so a pipeline with `pipefail` still sees the command was cut short.
+const OUTPUT_CLOSED_EXIT: u8 = 128 + libc::SIGPIPE as u8;
+
 fn main() -> ExitCode {
-    let result: Result<(), Box<dyn std::error::Error>> = match Cli::parse().command {
-        Command::Eval(args) => eval::run(&args).map_err(Into::into),
-        Command::Replay(args) => replay::run(&args).map_err(Into::into),
-        Command::Bench(args) => bench::run(&args).map_err(Into::into),
-        Command::Train(args) => train::run(&args).map_err(Into::into),
-        Command::Golden(args) => golden::run(&args),
-        Command::Quantise(args) => quantise::run(&args),
-        Command::Hil(args) => hil::run(&args).map_err(Into::into),
-    };
+    let cli = Cli::parse();
+    // Rust ignores SIGPIPE, so println! to a closed pipe panics. Unwinding from that panic runs
+    // every destructor (a firmware runner's QEMU is killed) and ends the process quietly here;
+    // SIGPIPE stays ignored so a write to a dead QEMU's socket is an error, not a silent death.
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        if !output_reader_gone() {
+            default_hook(info);
+        }
+    }));
+    let result = std::panic::catch_unwind(|| run(cli.command)).unwrap_or_else(|panic| {
+        if output_reader_gone() {
+            std::process::exit(OUTPUT_CLOSED_EXIT.into());
+        }
+        std::panic::resume_unwind(panic)
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -47,4 +58,25 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn run(command: Command) -> Result<(), Box<dyn std::error::Error>> {
+    match command {
+        Command::Eval(args) => eval::run(&args).map_err(Into::into),
+        Command::Replay(args) => replay::run(&args).map_err(Into::into),
+        Command::Bench(args) => bench::run(&args).map_err(Into::into),
+        Command::Train(args) => train::run(&args).map_err(Into::into),
+        Command::Golden(args) => golden::run(&args),
+        Command::Quantise(args) => quantise::run(&args),
+        Command::Hil(args) => hil::run(&args).map_err(Into::into),
+    }
+}
+
+/// Whether the reader of our stdout or stderr pipe has gone: poll reports POLLERR on a pipe's
+/// write end once its read end is closed (never on a terminal or a file).
+fn output_reader_gone() -> bool {
+    let mut outputs = [libc::STDOUT_FILENO, libc::STDERR_FILENO].map(|fd| libc::pollfd { fd, events: 0, revents: 0 });
+    // SAFETY: `outputs` is a valid pollfd array for the duration of the call; timeout 0 never blocks.
+    let ready = unsafe { libc::poll(outputs.as_mut_ptr(), outputs.len() as libc::nfds_t, 0) };
+    ready > 0 && outputs.iter().any(|output| output.revents & libc::POLLERR != 0)
 }

@@ -546,9 +546,13 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     })
 }
 
-/// The `hil` subcommand: runs the episode, prints a summary, writes the JSON.
+/// The `hil` subcommand: runs the episode, writes the JSON, prints a summary (the JSON first, so
+/// it is written even when the summary's reader has gone: `hil ... | head -1`).
 pub fn run(args: &HilArgs) -> Result<(), HilError> {
     let report = run_hil(args)?;
+    if let Some(path) = &args.json {
+        write_json(path, &report).map_err(|source| HilError::Write { path: path.display().to_string(), source })?;
+    }
     let o = &report.outcome;
     println!(
         "hil {:?} runner, bus {}, {:?}: {} seed {} -> {:?}, reached {}, went over {}, {} steps",
@@ -574,9 +578,6 @@ pub fn run(args: &HilArgs) -> Result<(), HilError> {
             "  policy stopped at step {}: drives commanded zero after {:?} ms, sprockets below {} rad/s after {:?} ms",
             stop.stopped_at_step, stop.drives_commanded_zero_after_ms, stop.stopped_below_rad_s, stop.sprockets_below_threshold_after_ms
         );
-    }
-    if let Some(path) = &args.json {
-        write_json(path, &report).map_err(|source| HilError::Write { path: path.display().to_string(), source })?;
     }
     Ok(())
 }
