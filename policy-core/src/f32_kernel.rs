@@ -43,12 +43,190 @@ pub fn dot_portable(row: &[u8], x: &[f32]) -> f32 {
     acc[0] + tail
 }
 
-/// The dot product with the fastest kernel this target has.
+/// `out[j]` = the dot product of row `j` of `weights` (`out.len()` rows of `x.len()` f32, as
+/// little-endian bytes, output-major) with `x`, with the fastest kernel this target has.
+/// Panics if `weights` does not hold exactly those rows.
+pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
+    assert!(weights.len() == 4 * x.len() * out.len(), "matvec: weights are not out.len() rows of x.len() f32");
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    x86::matvec(weights, x, out);
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    for (j, y) in out.iter_mut().enumerate() {
+        *y = dot(&weights[4 * j * x.len()..4 * (j + 1) * x.len()], x);
+    }
+}
+
+/// The dot product of one row with the fastest one-row kernel this target has.
 pub fn dot(row: &[u8], x: &[f32]) -> f32 {
     #[cfg(all(target_arch = "arm", target_feature = "fpregs", target_feature = "mclass"))]
     return fpu::dot(row, x);
     #[cfg(not(all(target_arch = "arm", target_feature = "fpregs", target_feature = "mclass")))]
     dot_portable(row, x)
+}
+
+/// x86_64 host kernels: AVX2 (two 8-lane registers hold a row's 16 partial sums) and AVX-512
+/// (one 16-lane register), chosen at run time. Four rows per pass share each load of `x`. The
+/// products and sums are separate multiply and add instructions (never FMA), lane `k` takes
+/// inputs `k`, `k + 16`, ... in order and the tree is `dot_portable`'s, so every output is the
+/// same sequence of f32 operations, bit for bit.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+pub mod x86 {
+    use super::LANES;
+    use crate::weights::f32_at;
+    use core::arch::x86_64::*;
+    use core::sync::atomic::{AtomicU8, Ordering};
+
+    const ROWS_PER_PASS: usize = 4;
+
+    /// The layer product with AVX-512 where the CPU has it, else AVX2.
+    pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
+        // SAFETY: AVX2 is enabled for the whole build (the cfg); AVX-512 was detected.
+        unsafe {
+            if has_avx512() { matvec_avx512(weights, x, out) } else { matvec_avx2(weights, x, out) }
+        }
+    }
+
+    /// Whether this CPU and its OS run the AVX-512 kernels here and in `int8_kernel` (F, BW and
+    /// VNNI, ZMM state saved by the OS). Asked once with CPUID and XGETBV: `std`'s detection is
+    /// not available to a `no_std` crate. Valgrind's CPU has no AVX-512, so it counts AVX2.
+    pub fn has_avx512() -> bool {
+        const UNKNOWN: u8 = 0;
+        const NO: u8 = 1;
+        const YES: u8 = 2;
+        static STATE: AtomicU8 = AtomicU8::new(UNKNOWN);
+        match STATE.load(Ordering::Relaxed) {
+            UNKNOWN => {
+                let yes = detect_avx512();
+                STATE.store(if yes { YES } else { NO }, Ordering::Relaxed);
+                yes
+            }
+            state => state == YES,
+        }
+    }
+
+    fn detect_avx512() -> bool {
+        let bit = |word: u32, n: u32| word & (1 << n) != 0;
+        let (max_leaf, leaf1) = (__cpuid(0).eax, __cpuid(1));
+        if max_leaf < 7 || !bit(leaf1.ecx, 27) {
+            return false; // no leaf 7, or no OSXSAVE (then XGETBV is undefined)
+        }
+        let leaf7 = __cpuid_count(7, 0);
+        let (avx512f, avx512bw, avx512vnni) = (bit(leaf7.ebx, 16), bit(leaf7.ebx, 30), bit(leaf7.ecx, 11));
+        // XCR0: SSE, AVX, opmask, upper ZMM0-15 and ZMM16-31 state enabled by the OS.
+        const ZMM_STATE: u64 = 0b1110_0110;
+        // SAFETY: OSXSAVE is set, so XGETBV exists and XCR0 is readable.
+        let xcr0 = unsafe { xgetbv0() };
+        avx512f && avx512bw && avx512vnni && xcr0 & ZMM_STATE == ZMM_STATE
+    }
+
+    /// # Safety
+    /// Only where CPUID reports OSXSAVE.
+    #[target_feature(enable = "xsave")]
+    unsafe fn xgetbv0() -> u64 {
+        // SAFETY: the caller checked OSXSAVE.
+        unsafe { _xgetbv(0) }
+    }
+
+    /// One layer kernel per instruction set: passes of `ROWS_PER_PASS` rows, then single rows.
+    macro_rules! layer_kernel {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident) => {
+            $(#[$doc])*
+            /// Panics unless `weights` holds `out.len()` rows of `x.len()` f32.
+            ///
+            /// # Safety
+            #[doc = concat!("Only on a CPU with ", $feature, ".")]
+            #[target_feature(enable = $feature)]
+            pub fn $name(weights: &[u8], x: &[f32], out: &mut [f32]) {
+                let d_in = x.len();
+                assert!(weights.len() == 4 * d_in * out.len(), "matvec: weights are not out.len() rows of x.len() f32");
+                if d_in == 0 {
+                    out.fill(0.0);
+                    return;
+                }
+                let mut rows = weights.chunks_exact(4 * d_in * ROWS_PER_PASS);
+                let mut outs = out.chunks_exact_mut(ROWS_PER_PASS);
+                for (w, y) in (&mut rows).zip(&mut outs) {
+                    for (r, (y, (low, high))) in y.iter_mut().zip($lanes::<ROWS_PER_PASS>(w, x)).enumerate() {
+                        *y = finish(low, high, &w[4 * r * d_in..4 * (r + 1) * d_in], x);
+                    }
+                }
+                for (w, y) in rows.remainder().chunks_exact(4 * d_in).zip(outs.into_remainder()) {
+                    let [(low, high)] = $lanes::<1>(w, x);
+                    *y = finish(low, high, w, x);
+                }
+            }
+        };
+    }
+
+    layer_kernel!(
+        /// AVX2 (x86-64-v3).
+        matvec_avx2,
+        "avx2",
+        lanes_avx2
+    );
+    layer_kernel!(
+        /// AVX-512 F: call only where `has_avx512()`.
+        matvec_avx512,
+        "avx512f",
+        lanes_avx512
+    );
+
+    /// The `R` rows in `w` times `x` over the whole chunks: per row, partial sums 0-7 and 8-15.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_avx2<const R: usize>(w: &[u8], x: &[f32]) -> [(__m256, __m256); R] {
+        let d_in = x.len();
+        let (wp, xp) = (w.as_ptr().cast::<f32>(), x.as_ptr());
+        let mut lanes = [(_mm256_setzero_ps(), _mm256_setzero_ps()); R];
+        for c in (0..d_in / LANES * LANES).step_by(LANES) {
+            // SAFETY: inputs c..c + LANES of x and of each of the R rows of w are in bounds (w is
+            // R rows of d_in f32); unaligned loads.
+            unsafe {
+                let (x_low, x_high) = (_mm256_loadu_ps(xp.add(c)), _mm256_loadu_ps(xp.add(c + 8)));
+                for (r, (low, high)) in lanes.iter_mut().enumerate() {
+                    let row = wp.add(r * d_in + c);
+                    *low = _mm256_add_ps(*low, _mm256_mul_ps(_mm256_loadu_ps(row), x_low));
+                    *high = _mm256_add_ps(*high, _mm256_mul_ps(_mm256_loadu_ps(row.add(8)), x_high));
+                }
+            }
+        }
+        lanes
+    }
+
+    /// As `lanes_avx2`, with the 16 partial sums in one register.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn lanes_avx512<const R: usize>(w: &[u8], x: &[f32]) -> [(__m256, __m256); R] {
+        let d_in = x.len();
+        let (wp, xp) = (w.as_ptr().cast::<f32>(), x.as_ptr());
+        let mut lanes = [_mm512_setzero_ps(); R];
+        for c in (0..d_in / LANES * LANES).step_by(LANES) {
+            // SAFETY: as in `lanes_avx2`.
+            unsafe {
+                let xs = _mm512_loadu_ps(xp.add(c));
+                for (r, lanes) in lanes.iter_mut().enumerate() {
+                    *lanes = _mm512_add_ps(*lanes, _mm512_mul_ps(_mm512_loadu_ps(wp.add(r * d_in + c)), xs));
+                }
+            }
+        }
+        lanes.map(|v| (_mm512_castps512_ps256(v), _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v)))))
+    }
+
+    /// `dot_portable`'s pairwise tree over partial sums 0-7 (`low`) and 8-15 (`high`), plus the
+    /// inputs after the last whole chunk added in order.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn finish(low: __m256, high: __m256, row: &[u8], x: &[f32]) -> f32 {
+        let s8 = _mm256_add_ps(low, high);
+        let s4 = _mm_add_ps(_mm256_castps256_ps128(s8), _mm256_extractf128_ps::<1>(s8));
+        let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+        let lanes = _mm_cvtss_f32(_mm_add_ss(s2, _mm_movehdup_ps(s2)));
+        let mut tail = 0.0;
+        for (i, x) in x.iter().enumerate().skip(x.len() / LANES * LANES) {
+            tail += f32_at(row, i) * x;
+        }
+        lanes + tail
+    }
 }
 
 #[cfg(all(target_arch = "arm", target_feature = "fpregs", target_feature = "mclass"))]
@@ -142,4 +320,78 @@ pub mod fpu {
         t,
         u
     );
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+
+    use super::*;
+    use std::vec::Vec;
+
+    type Kernel = fn(&[u8], &[f32], &mut [f32]);
+
+    /// Every layer kernel this machine runs.
+    fn kernels() -> Vec<(&'static str, Kernel)> {
+        #[allow(unused_mut)]
+        let mut kernels: Vec<(&'static str, Kernel)> = std::vec![("matvec", matvec)];
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        {
+            // SAFETY: AVX2 is enabled for the whole build; AVX-512 only where detected.
+            kernels.push(("avx2", |w, x, out| unsafe { x86::matvec_avx2(w, x, out) }));
+            if x86::has_avx512() {
+                kernels.push(("avx512", |w, x, out| unsafe { x86::matvec_avx512(w, x, out) }));
+            }
+        }
+        kernels
+    }
+
+    /// xorshift values spread over many binades (so the summation order shows in the bits), with
+    /// some zeros of both signs.
+    fn values(seed: u64, n: usize) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                match s % 16 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    _ => ((s >> 40) as f32 / (1u64 << 23) as f32 - 1.0) * libm::exp2f(((s >> 8) % 24) as f32 - 12.0),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_kernel_equals_dot_portable_bit_for_bit() {
+        let mut order_mattered = 0;
+        for d_in in [0, 1, 2, 7, 15, 16, 17, 31, 32, 33, 47, 64, 100, 127, 128, 129, 130, 255, 256] {
+            for d_out in [1, 3, 4, 5, 9] {
+                let seed = (d_in * 16 + d_out) as u64;
+                let x = values(seed, d_in);
+                let bytes: Vec<u8> = values(seed + 1, d_in * d_out).iter().flat_map(|w| w.to_le_bytes()).collect();
+                // Rows starting at every byte offset: the kernels must not assume alignment.
+                for offset in 0..4 {
+                    let mut buffer = std::vec![0u8; bytes.len() + offset];
+                    buffer[offset..].copy_from_slice(&bytes);
+                    let weights = &buffer[offset..];
+                    for (name, kernel) in kernels() {
+                        let mut out = std::vec![f32::NAN; d_out];
+                        kernel(weights, &x, &mut out);
+                        for (j, y) in out.iter().enumerate() {
+                            let row = &weights[4 * j * d_in..4 * (j + 1) * d_in];
+                            let expected = dot_portable(row, &x);
+                            assert_eq!(y.to_bits(), expected.to_bits(), "{name}: {d_in} x {d_out}, row {j}, offset {offset}: {y} vs {expected}");
+                            let in_order = (0..d_in).fold(0.0f32, |sum, i| sum + crate::weights::f32_at(row, i) * x[i]);
+                            order_mattered += (in_order.to_bits() != expected.to_bits()) as usize;
+                        }
+                    }
+                }
+            }
+        }
+        // The data is such that a different summation order would have been caught.
+        assert!(order_mattered > 100, "only {order_mattered} rows depend on the summation order");
+    }
 }

@@ -1,5 +1,6 @@
 //! The int8 layer product `acc[j] = sum_i w[j * d_in + i] * x[i]` (wrapping i32), with a DSP
-//! kernel for Cortex-M4/M7 (ARMv7E-M) and a portable one everywhere else.
+//! kernel for Cortex-M4/M7 (ARMv7E-M), AVX2 / AVX-512 kernels for x86_64 hosts and a portable
+//! one everywhere else.
 //!
 //! The DSP kernel uses SMLAD (two 16 x 16 multiply-accumulates per instruction). The i16
 //! activations are what SMLAD wants; the i8 weights are widened in pairs by SXTB16, which takes
@@ -16,9 +17,9 @@ pub fn matvec_portable(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     }
 }
 
-/// Sixteen lanes of partial sums, like `dot_f32`; i16 x i16 products are what SIMD units (and
-/// the Cortex-M4's SMLAD) multiply in pairs. No lane can overflow: |w| <= 127, |x| <= 255 and at
-/// most MAX_WIDTH / 16 terms per lane.
+/// Sixteen lanes of partial sums, like `f32_kernel::dot_portable`; i16 x i16 products are what
+/// SIMD units (and the Cortex-M4's SMLAD) multiply in pairs. No lane can overflow: |w| <= 128,
+/// |x| <= 32767 and at most MAX_WIDTH / 16 terms per lane (the row sum stays below 2^30).
 pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
     const LANES: usize = 16;
     let mut acc = [0i32; LANES];
@@ -39,8 +40,146 @@ pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
 pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
     dsp::matvec(weights, x, acc);
-    #[cfg(not(all(target_arch = "arm", target_feature = "dsp")))]
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    x86::matvec(weights, x, acc);
+    #[cfg(not(any(all(target_arch = "arm", target_feature = "dsp"), all(target_arch = "x86_64", target_feature = "avx2"))))]
     matvec_portable(weights, x, acc);
+}
+
+/// x86_64 host kernels. VPMOVSXBW widens the i8 weights to i16 and VPMADDWD multiplies them
+/// with the activations, adding adjacent pairs into i32 lanes (AVX2, 16 inputs per step), or
+/// VPDPWSSD does both and the accumulation in one instruction (AVX-512 VNNI, 32 inputs per step,
+/// chosen at run time). Four rows per pass share each activation load and one transposed
+/// reduction. Nothing overflows: a lane pair is at most 2 x 128 x 32767, a row at most
+/// MAX_WIDTH x 128 x 32767 < 2^31.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+pub mod x86 {
+    use crate::f32_kernel::x86::has_avx512;
+    use core::arch::x86_64::*;
+
+    const ROWS_PER_PASS: usize = 4;
+
+    /// The layer product with AVX-512 VNNI where the CPU has it, else AVX2.
+    pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+        // SAFETY: AVX2 is enabled for the whole build (the cfg); AVX-512 was detected.
+        unsafe {
+            if has_avx512() { matvec_avx512(weights, x, acc) } else { matvec_avx2(weights, x, acc) }
+        }
+    }
+
+    /// One layer kernel per instruction set: passes of `ROWS_PER_PASS` rows, then single rows;
+    /// `$lanes` covers the inputs up to a multiple of `$step`, the rest are added in scalar.
+    macro_rules! layer_kernel {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident, $step:expr) => {
+            $(#[$doc])*
+            /// Panics unless `weights` holds `acc.len()` rows of `x.len()` i8.
+            ///
+            /// # Safety
+            #[doc = concat!("Only on a CPU with ", $feature, ".")]
+            #[target_feature(enable = $feature)]
+            pub fn $name(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+                let d_in = x.len();
+                assert!(weights.len() == d_in * acc.len(), "matvec: weights are not acc.len() rows of x.len()");
+                if d_in == 0 {
+                    acc.fill(0);
+                    return;
+                }
+                let body = d_in / $step * $step;
+                let mut rows = weights.chunks_exact(d_in * ROWS_PER_PASS);
+                let mut outs = acc.chunks_exact_mut(ROWS_PER_PASS);
+                for (w, y) in (&mut rows).zip(&mut outs) {
+                    let sums = sum4($lanes::<ROWS_PER_PASS>(w, x, body));
+                    for (r, (y, sum)) in y.iter_mut().zip(sums).enumerate() {
+                        *y = sum.wrapping_add(tail(&w[r * d_in..(r + 1) * d_in], x, body));
+                    }
+                }
+                for (w, y) in rows.remainder().chunks_exact(d_in).zip(outs.into_remainder()) {
+                    let [lanes] = $lanes::<1>(w, x, body);
+                    *y = sum1(lanes).wrapping_add(tail(w, x, body));
+                }
+            }
+        };
+    }
+
+    layer_kernel!(
+        /// AVX2 (x86-64-v3).
+        matvec_avx2,
+        "avx2",
+        lanes_avx2,
+        16
+    );
+    layer_kernel!(
+        /// AVX-512 F + BW + VNNI: call only where `has_avx512()`.
+        matvec_avx512,
+        "avx512f,avx512bw,avx512vnni",
+        lanes_avx512,
+        32
+    );
+
+    /// The `R` rows in `w` times `x[..body]`: per row, eight i32 lanes that sum to the product.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_avx2<const R: usize>(w: &[u8], x: &[i16], body: usize) -> [__m256i; R] {
+        const STEP: usize = 16;
+        let d_in = x.len();
+        let mut lanes = [_mm256_setzero_si256(); R];
+        for i in (0..body).step_by(STEP) {
+            // SAFETY: inputs i..i + STEP of x and of each of the R rows of w are in bounds
+            // (body <= d_in, w is R rows of d_in); unaligned loads.
+            unsafe {
+                let xs = _mm256_loadu_si256(x.as_ptr().add(i).cast());
+                for (r, lanes) in lanes.iter_mut().enumerate() {
+                    let ws = _mm256_cvtepi8_epi16(_mm_loadu_si128(w.as_ptr().add(r * d_in + i).cast()));
+                    *lanes = _mm256_add_epi32(*lanes, _mm256_madd_epi16(ws, xs));
+                }
+            }
+        }
+        lanes
+    }
+
+    /// As `lanes_avx2`, 32 inputs per step; the two halves of each row's 16 lanes are added.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    fn lanes_avx512<const R: usize>(w: &[u8], x: &[i16], body: usize) -> [__m256i; R] {
+        const STEP: usize = 32;
+        let d_in = x.len();
+        let mut lanes = [_mm512_setzero_si512(); R];
+        for i in (0..body).step_by(STEP) {
+            // SAFETY: as in `lanes_avx2`.
+            unsafe {
+                let xs = _mm512_loadu_si512(x.as_ptr().add(i).cast());
+                for (r, lanes) in lanes.iter_mut().enumerate() {
+                    let ws = _mm512_cvtepi8_epi16(_mm256_loadu_si256(w.as_ptr().add(r * d_in + i).cast()));
+                    *lanes = _mm512_dpwssd_epi32(*lanes, ws, xs);
+                }
+            }
+        }
+        lanes.map(|v| _mm256_add_epi32(_mm512_castsi512_si256(v), _mm512_extracti64x4_epi64::<1>(v)))
+    }
+
+    /// The lane sums of four rows at once (integer sums: any order gives the same bits).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn sum4(v: [__m256i; 4]) -> [i32; 4] {
+        // [v0, v1, v2, v3] per 128-bit half, then the halves added.
+        let h = _mm256_hadd_epi32(_mm256_hadd_epi32(v[0], v[1]), _mm256_hadd_epi32(v[2], v[3]));
+        let s = _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h));
+        [_mm_extract_epi32::<0>(s), _mm_extract_epi32::<1>(s), _mm_extract_epi32::<2>(s), _mm_extract_epi32::<3>(s)]
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn sum1(v: __m256i) -> i32 {
+        let s4 = _mm_add_epi32(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+        let s2 = _mm_add_epi32(s4, _mm_unpackhi_epi64(s4, s4));
+        _mm_cvtsi128_si32(_mm_add_epi32(s2, _mm_shuffle_epi32::<1>(s2)))
+    }
+
+    /// Inputs `body..` of one row, in scalar.
+    #[inline]
+    fn tail(row: &[u8], x: &[i16], body: usize) -> i32 {
+        row[body..].iter().zip(&x[body..]).map(|(&w, &x)| w as i8 as i32 * x as i32).sum()
+    }
 }
 
 #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
@@ -206,17 +345,60 @@ mod tests {
         })
     }
 
-    #[test]
-    fn portable_matches_the_textbook_sum_for_extreme_values() {
-        for (d_in, d_out) in [(130, 128), (128, 9), (1, 1), (7, 5)] {
-            let weights: std::vec::Vec<u8> = data(d_in as u64, d_in * d_out).map(|v| [0x80, 0x81, 0x7F, v as u8][(v >> 8) as usize % 4]).collect();
-            let x: std::vec::Vec<i16> = data(3, d_in).map(|v| [-127, 127, 255, (v % 511) as i16 - 255][(v >> 9) as usize % 4]).collect();
-            let mut acc = std::vec![0; d_out];
-            matvec_portable(&weights, &x, &mut acc);
-            for (j, a) in acc.iter().enumerate() {
-                let expected: i64 = (0..d_in).map(|i| weights[j * d_in + i] as i8 as i64 * x[i] as i64).sum();
-                assert_eq!(*a as i64, expected);
+    type Kernel = fn(&[u8], &[i16], &mut [i32]);
+
+    /// Every kernel this machine runs.
+    fn kernels() -> std::vec::Vec<(&'static str, Kernel)> {
+        #[allow(unused_mut)]
+        let mut kernels: std::vec::Vec<(&'static str, Kernel)> = std::vec![("portable", matvec_portable), ("matvec", matvec)];
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        {
+            // SAFETY: AVX2 is enabled for the whole build; AVX-512 only where detected.
+            kernels.push(("avx2", |w, x, acc| unsafe { x86::matvec_avx2(w, x, acc) }));
+            if crate::f32_kernel::x86::has_avx512() {
+                kernels.push(("avx512", |w, x, acc| unsafe { x86::matvec_avx512(w, x, acc) }));
             }
+        }
+        kernels
+    }
+
+    fn textbook(weights: &[u8], x: &[i16], j: usize) -> i64 {
+        let d_in = x.len();
+        (0..d_in).map(|i| weights[j * d_in + i] as i8 as i64 * x[i] as i64).sum()
+    }
+
+    #[test]
+    fn every_kernel_matches_the_textbook_sum_for_extreme_values() {
+        let shapes = [(130, 128), (128, 9), (256, 7), (1, 1), (7, 5), (15, 4), (16, 4), (31, 3), (32, 8), (33, 6), (63, 5), (65, 2), (0, 3)];
+        for (name, kernel) in kernels() {
+            for (d_in, d_out) in shapes {
+                // -128, -127, 127 and random weights; activations at +-32767 and random in range.
+                let weights: std::vec::Vec<u8> = data(d_in as u64, d_in * d_out).map(|v| [0x80, 0x81, 0x7F, v as u8][(v >> 8) as usize % 4]).collect();
+                let x: std::vec::Vec<i16> =
+                    data(3, d_in).map(|v| [-32767, 32767, 255, ((v % 65535) as i32 - 32767) as i16][(v >> 17) as usize % 4]).collect();
+                // An odd start: the kernels must not assume aligned rows.
+                let mut shifted = std::vec![0u8; weights.len() + 1];
+                shifted[1..].copy_from_slice(&weights);
+                for weights in [&weights[..], &shifted[1..]] {
+                    let mut acc = std::vec![i32::MIN; d_out];
+                    kernel(weights, &x, &mut acc);
+                    for (j, a) in acc.iter().enumerate() {
+                        assert_eq!(*a as i64, textbook(weights, &x, j), "{name}: {d_in} x {d_out}, row {j}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_largest_row_sum_does_not_overflow() {
+        // -128 x -32767 over the widest row: 1,073,709,056, half of i32::MAX.
+        let (d_in, d_out) = (crate::weights::MAX_WIDTH, 5);
+        let (weights, x) = (std::vec![0x80u8; d_in * d_out], std::vec![-32767i16; d_in]);
+        for (name, kernel) in kernels() {
+            let mut acc = std::vec![0; d_out];
+            kernel(&weights, &x, &mut acc);
+            assert_eq!(acc, std::vec![128 * 32767 * d_in as i32; d_out], "{name}");
         }
     }
 }

@@ -225,10 +225,9 @@ impl<'a> Network<'a> {
         }
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
-            let x = &a[..layer.d_in];
+            crate::f32_kernel::matvec(layer.weights, &a[..layer.d_in], &mut b[..layer.d_out]);
             for (j, y) in b[..layer.d_out].iter_mut().enumerate() {
-                let row = &layer.weights[j * layer.d_in * 4..(j + 1) * layer.d_in * 4];
-                let z = f32_at(layer.bias, j) + dot_f32(row, x);
+                let z = f32_at(layer.bias, j) + *y;
                 *y = if l == last { z } else { z.max(0.0) };
             }
             core::mem::swap(&mut a, &mut b);
@@ -276,11 +275,6 @@ fn check_f32_blob(blob: &[u8], count: usize, layer: Option<usize>, field: Field)
         Some(index) => Err(WeightsError::NonFinite { layer, field, index }),
         None => Ok(()),
     }
-}
-
-/// The f32 dot product of one output row (see `f32_kernel` for the summation order).
-fn dot_f32(row: &[u8], x: &[f32]) -> f32 {
-    crate::f32_kernel::dot(row, x)
 }
 
 /// The output layer's product: 16-bit weights (little-endian bytes) times 16-bit activations,
@@ -352,7 +346,7 @@ mod tests {
             row[i * 4..i * 4 + 4].copy_from_slice(&w.to_le_bytes());
         }
         let naive: f64 = x.iter().zip(&w).map(|(&a, &b)| a as f64 * b as f64).sum();
-        assert!((dot_f32(&row, &x) as f64 - naive).abs() < 1e-5);
+        assert!((crate::f32_kernel::dot(&row, &x) as f64 - naive).abs() < 1e-5);
     }
 }
 
