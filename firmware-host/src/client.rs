@@ -1,6 +1,7 @@
 //! The host end of the serial link: frames requests, reads replies, checks sequence numbers.
 
 use std::io::{self, Read, Write};
+use std::time::{Duration, Instant};
 
 use policy_core::link::{self, FrameError, FrameReader, LinkStatus, Reply, Request};
 use policy_core::{Action, Observation};
@@ -9,7 +10,7 @@ use policy_core::{Action, Observation};
 pub enum ClientError {
     #[error("serial link I/O: {0}")]
     Io(#[from] io::Error),
-    #[error("no reply within the read timeout")]
+    #[error("no reply within the reply timeout")]
     Timeout,
     #[error("the link closed")]
     Closed,
@@ -27,6 +28,7 @@ pub struct LinkClient<S> {
     stream: S,
     reader: FrameReader,
     next_seq: u16,
+    reply_timeout: Duration,
 }
 
 impl<S: Read + Write> LinkClient<S> {
@@ -35,7 +37,15 @@ impl<S: Read + Write> LinkClient<S> {
             stream,
             reader: FrameReader::new(),
             next_seq: 0,
+            reply_timeout: Duration::ZERO,
         }
+    }
+
+    /// How long a reply may take: `read_reply` reads on through the stream's read timeouts until
+    /// this long has passed. The default, zero, gives up at the first stream timeout. A slow
+    /// board (QEMU emulated inside an emulated VM) needs seconds.
+    pub fn set_reply_timeout(&mut self, reply_timeout: Duration) {
+        self.reply_timeout = reply_timeout;
     }
 
     /// Writes raw bytes: for tests that send broken frames.
@@ -53,8 +63,14 @@ impl<S: Read + Write> LinkClient<S> {
         self.send_raw(&frame[..len])
     }
 
-    /// The next complete reply frame.
+    /// The next complete reply frame, within the reply timeout.
     pub fn read_reply(&mut self) -> Result<Reply, ClientError> {
+        self.read_reply_within(self.reply_timeout)
+    }
+
+    /// The next complete reply frame; gives up at the first stream timeout after `wait`.
+    fn read_reply_within(&mut self, wait: Duration) -> Result<Reply, ClientError> {
+        let started = Instant::now();
         let mut byte = [0u8; 1];
         loop {
             match self.stream.read(&mut byte) {
@@ -66,6 +82,9 @@ impl<S: Read + Write> LinkClient<S> {
                         io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
                     ) =>
                 {
+                    if started.elapsed() < wait {
+                        continue;
+                    }
                     return Err(ClientError::Timeout);
                 }
                 Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
@@ -119,20 +138,23 @@ impl<S: Read + Write> LinkClient<S> {
 
     /// Waits until the board answers: bytes sent before its UART was enabled are lost, so the
     /// first frames may time out or be refused. Flushes with a delimiter, then asks for the
-    /// status up to `attempts` times.
+    /// status up to `attempts` times, one stream read timeout apart. A slow board's late replies
+    /// to earlier attempts, and its refusals of boot-time garbage, are read past.
     pub fn handshake(&mut self, attempts: usize) -> Result<LinkStatus, ClientError> {
         let mut last = ClientError::Timeout;
         for _ in 0..attempts {
             self.send_raw(&[link::DELIMITER])?;
-            match self.status() {
-                Ok(status) => return Ok(status),
-                Err(
-                    e @ (ClientError::Timeout
-                    | ClientError::Refused { .. }
-                    | ClientError::Unexpected { .. }
-                    | ClientError::BadReply(_)),
-                ) => last = e,
-                Err(e) => return Err(e),
+            let seq = self.seq();
+            self.send(&Request::Status { seq })?;
+            loop {
+                match self.read_reply_within(Duration::ZERO) {
+                    Ok(Reply::Status { seq: s, status }) if s == seq => return Ok(status),
+                    Ok(Reply::Error { error, bad_frames }) => last = ClientError::Refused { error, bad_frames },
+                    Ok(got) => last = ClientError::Unexpected { seq, got },
+                    Err(e @ ClientError::BadReply(_)) => last = e,
+                    Err(ClientError::Timeout) => break,
+                    Err(e) => return Err(e),
+                }
             }
         }
         Err(last)

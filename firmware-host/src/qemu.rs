@@ -2,7 +2,7 @@
 //! uses, so the machine options are defined once.
 
 use std::collections::BTreeMap;
-use std::io::Read;
+use std::io::{ErrorKind, Read};
 use std::os::unix::net::UnixStream;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -95,6 +95,10 @@ pub enum QemuError {
     Timeout(Duration),
     #[error("connecting to QEMU's serial socket: {0}")]
     Connect(std::io::Error),
+    #[error("QEMU running {image} exited ({status}) before opening its serial socket")]
+    ExitedBeforeSocket { image: PathBuf, status: std::process::ExitStatus },
+    #[error("QEMU running {image} opened no serial socket within {waited:?}; killed")]
+    NoSocket { image: PathBuf, waited: Duration },
 }
 
 /// The outcome of a self-test run.
@@ -165,6 +169,14 @@ pub fn run_selftest(elf: &Path, timeout: Duration) -> Result<SelfTest, QemuError
     })
 }
 
+/// How long QEMU may take to open its serial socket. On a host it takes about 50 ms; nested in
+/// the TCG-emulated vcan VM, where QEMU and its libraries are read over 9p without a page cache,
+/// 9-26 s were measured.
+pub const SOCKET_WAIT: Duration = Duration::from_secs(120);
+/// The socket's read timeout: one handshake attempt's window, and how long `read_reply` waits
+/// unless the client is given a longer reply timeout.
+pub const LINK_READ_TIMEOUT: Duration = Duration::from_millis(500);
+
 /// A link image running in QEMU with its UART on a Unix socket. Killed when dropped.
 pub struct QemuLink {
     child: Child,
@@ -186,20 +198,16 @@ impl QemuLink {
             .stderr(Stdio::inherit())
             .spawn()
             .map_err(QemuError::Spawn)?;
-        let start = Instant::now();
-        let stream = loop {
-            match UnixStream::connect(&socket) {
-                Ok(s) => break s,
-                Err(e) if start.elapsed() > Duration::from_secs(10) => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err(QemuError::Connect(e));
-                }
-                Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        let stream = match wait_for_socket(&mut child, &socket, elf) {
+            Ok(stream) => stream,
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(e);
             }
         };
         stream
-            .set_read_timeout(Some(Duration::from_millis(500)))
+            .set_read_timeout(Some(LINK_READ_TIMEOUT))
             .map_err(QemuError::Connect)?;
         Ok(Self {
             child,
@@ -209,9 +217,47 @@ impl QemuLink {
     }
 }
 
+/// Connects to QEMU's socket once it listens, for as long as QEMU runs (up to SOCKET_WAIT).
+fn wait_for_socket(child: &mut Child, socket: &Path, elf: &Path) -> Result<UnixStream, QemuError> {
+    let start = Instant::now();
+    loop {
+        match UnixStream::connect(socket) {
+            Ok(stream) => return Ok(stream),
+            // Not created yet, or created but not listening yet.
+            Err(e) if matches!(e.kind(), ErrorKind::NotFound | ErrorKind::ConnectionRefused) => {}
+            Err(e) => return Err(QemuError::Connect(e)),
+        }
+        if let Some(status) = child.try_wait().map_err(QemuError::Spawn)? {
+            return Err(QemuError::ExitedBeforeSocket { image: elf.to_path_buf(), status });
+        }
+        if start.elapsed() > SOCKET_WAIT {
+            return Err(QemuError::NoSocket { image: elf.to_path_buf(), waited: start.elapsed() });
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 impl Drop for QemuLink {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn qemu_that_exits_before_listening_is_an_error_naming_the_image_not_a_wait() {
+        let dir = tempfile::tempdir().unwrap();
+        // qemu-run.sh cannot tell this image's board from its path and exits at once.
+        let image = dir.path().join("no-such-board").join("link");
+        std::fs::create_dir_all(image.parent().unwrap()).unwrap();
+        std::fs::write(&image, b"not an ELF").unwrap();
+        let started = Instant::now();
+        let error = QemuLink::start(&image).err().expect("QEMU cannot start for an unknown board");
+        assert!(matches!(&error, QemuError::ExitedBeforeSocket { image: named, .. } if *named == image), "{error}");
+        assert!(started.elapsed() < SOCKET_WAIT / 2, "waited {:?}", started.elapsed());
     }
 }

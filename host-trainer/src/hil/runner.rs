@@ -9,18 +9,17 @@ use std::time::{Duration, Instant};
 
 use firmware_host::client::ClientError;
 use firmware_host::qemu::{Board, QemuError, QemuLink, image_path};
-use policy_core::link::{Reply, Request};
 use policy_core::{Action, Observation};
 
 use crate::eval::Controller;
 use crate::trained::{PolicyFile, TrainedController};
 
-/// Status requests (500 ms apart) sent while the firmware boots (its UART drops bytes until it is enabled).
+/// Status requests (a link read timeout apart) sent while the firmware boots (its UART drops
+/// bytes until it is enabled).
 const HANDSHAKE_ATTEMPTS: usize = 60;
-/// QEMU starts tried before giving up (see `PolicyRunner::firmware`).
-const QEMU_START_ATTEMPTS: usize = 3;
-/// How long a firmware decision may take. The link client's socket times out after 500 ms, but
-/// QEMU inside the vcan VM (emulation in emulation) takes ~500 ms per decision on a loaded machine.
+/// How long a firmware reply may take. A decision is a few ms in QEMU on a host; in QEMU inside
+/// the vcan VM (emulation in emulation) on a loaded machine 0.3-0.5 s on average and up to 1.3 s
+/// were measured.
 const FIRMWARE_REPLY_TIMEOUT: Duration = Duration::from_secs(20);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
@@ -38,8 +37,6 @@ pub enum RunnerError {
     Qemu(#[from] QemuError),
     #[error("firmware serial link: {0}")]
     Link(#[from] ClientError),
-    #[error("firmware answered request {seq} with {got:?}")]
-    Unexpected { seq: u16, got: Reply },
     #[error("cannot read firmware image {path}: {source}")]
     ReadImage { path: PathBuf, source: std::io::Error },
     #[error(
@@ -54,7 +51,7 @@ pub enum RunnerError {
 pub enum PolicyRunner {
     Host(TrainedController<'static>),
     /// Boxed: the QEMU child and its socket are much larger than the host policy's handle.
-    Firmware { link: Box<QemuLink>, next_seq: u16 },
+    Firmware(Box<QemuLink>),
 }
 
 impl PolicyRunner {
@@ -85,28 +82,17 @@ impl PolicyRunner {
                 precision: precision_name,
             });
         }
-        // QEMU inside the vcan VM sometimes misses QemuLink's 10 s window to open its socket.
-        let mut started = QemuLink::start(&image);
-        for _ in 1..QEMU_START_ATTEMPTS {
-            if !matches!(started, Err(QemuError::Connect(_))) {
-                break;
-            }
-            started = QemuLink::start(&image);
-        }
-        let mut link = Box::new(started?);
-        let mut next_seq = 0;
-        firmware_handshake(&mut link, &mut next_seq)?;
-        Ok(PolicyRunner::Firmware { link, next_seq })
+        let mut link = Box::new(QemuLink::start(&image)?);
+        link.client.handshake(HANDSHAKE_ATTEMPTS)?;
+        link.client.set_reply_timeout(FIRMWARE_REPLY_TIMEOUT);
+        Ok(PolicyRunner::Firmware(link))
     }
 
     /// Empties the state stack for a new episode.
     pub fn reset(&mut self) -> Result<(), RunnerError> {
         match self {
             PolicyRunner::Host(controller) => controller.reset(),
-            PolicyRunner::Firmware { link, next_seq } => match firmware_call(link, next_seq, |seq| Request::Reset { seq })? {
-                (seq, Reply::ResetDone { seq: s }) if s == seq => {}
-                (seq, got) => return Err(RunnerError::Unexpected { seq, got }),
-            },
+            PolicyRunner::Firmware(link) => link.client.reset()?,
         }
         Ok(())
     }
@@ -114,51 +100,7 @@ impl PolicyRunner {
     pub fn act(&mut self, observation: &Observation) -> Result<Action, RunnerError> {
         match self {
             PolicyRunner::Host(controller) => Ok(controller.act(observation)),
-            PolicyRunner::Firmware { link, next_seq } => match firmware_call(link, next_seq, |seq| Request::Act { seq, observation: *observation })? {
-                (seq, Reply::Action { seq: s, action }) if s == seq => Ok(action),
-                (seq, got) => Err(RunnerError::Unexpected { seq, got }),
-            },
-        }
-    }
-}
-
-/// Waits until the board answers a status request. Unlike `LinkClient::handshake` it skips the
-/// late replies to earlier attempts, which a slow (nested) QEMU produces.
-fn firmware_handshake(link: &mut QemuLink, next_seq: &mut u16) -> Result<(), RunnerError> {
-    let mut last = ClientError::Timeout;
-    for _ in 0..HANDSHAKE_ATTEMPTS {
-        // Bytes sent before the UART was enabled are lost: a delimiter ends any partial frame.
-        link.client.send_raw(&[policy_core::link::DELIMITER])?;
-        *next_seq = next_seq.wrapping_add(1);
-        let seq = *next_seq;
-        link.client.send(&Request::Status { seq })?;
-        loop {
-            match link.client.read_reply() {
-                Ok(Reply::Status { seq: s, .. }) if s == seq => return Ok(()),
-                // A reply to an earlier attempt, or a refusal of boot-time garbage: read on.
-                Ok(_) | Err(ClientError::BadReply(_)) => continue,
-                Err(e @ ClientError::Timeout) => {
-                    last = e;
-                    break;
-                }
-                Err(e) => return Err(e.into()),
-            }
-        }
-    }
-    Err(last.into())
-}
-
-/// One firmware request, waiting up to FIRMWARE_REPLY_TIMEOUT for its reply.
-fn firmware_call(link: &mut QemuLink, next_seq: &mut u16, request: impl FnOnce(u16) -> Request) -> Result<(u16, Reply), RunnerError> {
-    *next_seq = next_seq.wrapping_add(1);
-    let seq = *next_seq;
-    link.client.send(&request(seq))?;
-    let started = Instant::now();
-    loop {
-        match link.client.read_reply() {
-            Err(ClientError::Timeout) if started.elapsed() < FIRMWARE_REPLY_TIMEOUT => continue,
-            Ok(Reply::Error { error, bad_frames }) => return Err(ClientError::Refused { error, bad_frames }.into()),
-            reply => return Ok((seq, reply?)),
+            PolicyRunner::Firmware(link) => Ok(link.client.act(*observation)?),
         }
     }
 }
