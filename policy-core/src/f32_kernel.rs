@@ -72,7 +72,7 @@ pub fn dot(row: &[u8], x: &[f32]) -> f32 {
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
 pub mod x86 {
     use super::LANES;
-    use crate::weights::f32_at;
+    use crate::weights::{MAX_WIDTH, f32_at};
     use core::arch::x86_64::*;
     use core::sync::atomic::{AtomicU8, Ordering};
 
@@ -128,8 +128,9 @@ pub mod x86 {
     }
 
     /// One layer kernel per instruction set: passes of `ROWS_PER_PASS` rows, then single rows.
+    /// `$prepare(weights, x)` makes what `$lanes` needs besides the rows and `x`.
     macro_rules! layer_kernel {
-        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident) => {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident, $prepare:path) => {
             $(#[$doc])*
             /// Panics unless `weights` holds `out.len()` rows of `x.len()` f32.
             ///
@@ -143,15 +144,17 @@ pub mod x86 {
                     out.fill(0.0);
                     return;
                 }
+                let prepared = $prepare(weights, x);
                 let mut rows = weights.chunks_exact(4 * d_in * ROWS_PER_PASS);
                 let mut outs = out.chunks_exact_mut(ROWS_PER_PASS);
                 for (w, y) in (&mut rows).zip(&mut outs) {
-                    for (r, (y, (low, high))) in y.iter_mut().zip($lanes::<ROWS_PER_PASS>(w, x)).enumerate() {
+                    let lanes = $lanes::<ROWS_PER_PASS>(w, x, &prepared);
+                    for (r, (y, (low, high))) in y.iter_mut().zip(lanes).enumerate() {
                         *y = finish(low, high, &w[4 * r * d_in..4 * (r + 1) * d_in], x);
                     }
                 }
                 for (w, y) in rows.remainder().chunks_exact(4 * d_in).zip(outs.into_remainder()) {
-                    let [(low, high)] = $lanes::<1>(w, x);
+                    let [(low, high)] = $lanes::<1>(w, x, &prepared);
                     *y = finish(low, high, w, x);
                 }
             }
@@ -162,19 +165,123 @@ pub mod x86 {
         /// AVX2 (x86-64-v3).
         matvec_avx2,
         "avx2",
-        lanes_avx2
+        lanes_avx2,
+        nothing
+    );
+    /// AVX-512 F: call only where `has_avx512()`. Rows that start on 4-byte boundaries and span
+    /// whole 64-byte lines' worth of inputs are read in aligned lines.
+    ///
+    /// # Safety
+    /// Only on a CPU with avx512f.
+    #[target_feature(enable = "avx512f")]
+    pub fn matvec_avx512(weights: &[u8], x: &[f32], out: &mut [f32]) {
+        if x.len().is_multiple_of(LANES) && x.len() <= MAX_WIDTH && (weights.as_ptr() as usize).is_multiple_of(4) {
+            matvec_avx512_lines(weights, x, out)
+        } else {
+            matvec_avx512_unaligned(weights, x, out)
+        }
+    }
+
+    layer_kernel!(
+        /// Any row start and width.
+        matvec_avx512_unaligned,
+        "avx512f",
+        lanes_avx512,
+        nothing
     );
     layer_kernel!(
-        /// AVX-512 F: call only where `has_avx512()`.
-        matvec_avx512,
+        /// Rows whose starts are 4-byte aligned, with a multiple of `LANES` inputs.
+        matvec_avx512_lines,
         "avx512f",
-        lanes_avx512
+        lanes_avx512_lines,
+        ShiftedInput::new
     );
+
+    /// The kernels that read rows and `x` as they are need nothing else.
+    #[inline]
+    fn nothing(_weights: &[u8], _x: &[f32]) {}
+
+    /// `x` placed at the offset `shift` (in f32) at which the layer's rows start within their
+    /// 64-byte lines (every row has the same one: a row is a whole number of lines), zeros
+    /// around it: line `m` of a row times line `m` of `values` multiplies each weight with its
+    /// own input.
+    #[repr(C, align(64))]
+    struct ShiftedInput {
+        values: [f32; MAX_WIDTH + LANES],
+        shift: usize,
+    }
+
+    impl ShiftedInput {
+        #[inline]
+        fn new(weights: &[u8], x: &[f32]) -> Self {
+            let shift = (weights.as_ptr() as usize / 4) % LANES;
+            let mut values = [0.0; MAX_WIDTH + LANES];
+            values[shift..shift + x.len()].copy_from_slice(x);
+            Self { values, shift }
+        }
+    }
+
+    /// As `lanes_avx512`, reading each row in aligned 64-byte lines: a row starting `shift`
+    /// floats into its first line holds input `i` in lane `(i + shift) % 16` of line
+    /// `(i + shift) / 16`, so every lane still adds its own inputs in order (only the lane
+    /// differs), masks skip the lanes before the row and after it, and one permutation puts the
+    /// partial sums back in place.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn lanes_avx512_lines<const R: usize>(w: &[u8], x: &[f32], input: &ShiftedInput) -> [(__m256, __m256); R] {
+        let (d_in, shift) = (x.len(), input.shift);
+        let lines = d_in / LANES;
+        let (first, last) = ((0xFFFF_u32 << shift) as u16, ((1_u32 << shift) - 1) as u16);
+        // The line holding each row's first weight (64-byte aligned; maybe before `w`).
+        let line0 = w.as_ptr().wrapping_sub(4 * shift).cast::<f32>();
+        let mut lanes = [_mm512_setzero_ps(); R];
+        // SAFETY: `values` holds lines 0..=lines (d_in + LANES values, 64-byte aligned); line
+        // m of every row is 64-byte aligned, and the masks select exactly the lanes of weights
+        // 0..d_in (masked-off lanes are not read): line 0 from `shift` on, line `lines` below
+        // it, the lines between whole.
+        unsafe {
+            let line = |m: usize| (line0.wrapping_add(m * LANES), _mm512_load_ps(input.values.as_ptr().add(m * LANES)));
+            let (w0, x0) = line(0);
+            add_line(&mut lanes, w0, d_in, x0, first);
+            for m in 1..lines {
+                let (wm, xm) = line(m);
+                add_line(&mut lanes, wm, d_in, xm, u16::MAX);
+            }
+            if shift > 0 {
+                let (wl, xl) = line(lines);
+                add_line(&mut lanes, wl, d_in, xl, last);
+            }
+        }
+        // Partial sum k is in lane (k + shift) % 16.
+        let index = _mm512_and_si512(_mm512_add_epi32(_mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), _mm512_set1_epi32(shift as i32)), _mm512_set1_epi32(15));
+        lanes.map(|v| split(_mm512_permutexvar_ps(index, v)))
+    }
+
+    /// Line `weights` of each of `R` rows (`stride` floats apart) times `xs`, in the `mask` lanes.
+    ///
+    /// # Safety
+    /// The masked lanes of every row's line must be readable; the line 64-byte aligned.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn add_line<const R: usize>(lanes: &mut [__m512; R], weights: *const f32, stride: usize, xs: __m512, mask: u16) {
+        for (r, lanes) in lanes.iter_mut().enumerate() {
+            // SAFETY: the caller's.
+            let ws = unsafe { _mm512_maskz_load_ps(mask, weights.wrapping_add(r * stride)) };
+            *lanes = _mm512_mask_add_ps(*lanes, mask, *lanes, _mm512_mul_ps(ws, xs));
+        }
+    }
+
+    /// Partial sums 0-7 and 8-15.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn split(v: __m512) -> (__m256, __m256) {
+        (_mm512_castps512_ps256(v), _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v))))
+    }
 
     /// The `R` rows in `w` times `x` over the whole chunks: per row, partial sums 0-7 and 8-15.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn lanes_avx2<const R: usize>(w: &[u8], x: &[f32]) -> [(__m256, __m256); R] {
+    fn lanes_avx2<const R: usize>(w: &[u8], x: &[f32], _: &()) -> [(__m256, __m256); R] {
         let d_in = x.len();
         let (wp, xp) = (w.as_ptr().cast::<f32>(), x.as_ptr());
         let mut lanes = [(_mm256_setzero_ps(), _mm256_setzero_ps()); R];
@@ -196,7 +303,7 @@ pub mod x86 {
     /// As `lanes_avx2`, with the 16 partial sums in one register.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn lanes_avx512<const R: usize>(w: &[u8], x: &[f32]) -> [(__m256, __m256); R] {
+    fn lanes_avx512<const R: usize>(w: &[u8], x: &[f32], _: &()) -> [(__m256, __m256); R] {
         let d_in = x.len();
         let (wp, xp) = (w.as_ptr().cast::<f32>(), x.as_ptr());
         let mut lanes = [_mm512_setzero_ps(); R];
@@ -209,7 +316,7 @@ pub mod x86 {
                 }
             }
         }
-        lanes.map(|v| (_mm512_castps512_ps256(v), _mm256_castpd_ps(_mm512_extractf64x4_pd::<1>(_mm512_castps_pd(v)))))
+        lanes.map(|v| split(v))
     }
 
     /// `dot_portable`'s pairwise tree over partial sums 0-7 (`low`) and 8-15 (`high`), plus the
@@ -372,11 +479,13 @@ mod tests {
                 let seed = (d_in * 16 + d_out) as u64;
                 let x = values(seed, d_in);
                 let bytes: Vec<u8> = values(seed + 1, d_in * d_out).iter().flat_map(|w| w.to_le_bytes()).collect();
-                // Rows starting at every byte offset: the kernels must not assume alignment.
-                for offset in 0..4 {
-                    let mut buffer = std::vec![0u8; bytes.len() + offset];
-                    buffer[offset..].copy_from_slice(&bytes);
-                    let weights = &buffer[offset..];
+                // Rows starting at every byte offset within a 64-byte line: the kernels must not
+                // assume any alignment.
+                let mut buffer = std::vec![0u8; bytes.len() + 128];
+                let line_start = buffer.as_ptr().align_offset(64);
+                for offset in line_start..line_start + 64 {
+                    buffer[offset..offset + bytes.len()].copy_from_slice(&bytes);
+                    let weights = &buffer[offset..offset + bytes.len()];
                     for (name, kernel) in kernels() {
                         let mut out = std::vec![f32::NAN; d_out];
                         kernel(weights, &x, &mut out);

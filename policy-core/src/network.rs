@@ -223,17 +223,25 @@ impl<'a> Network<'a> {
         for (i, x) in a[..input.len()].iter_mut().enumerate() {
             *x = self.normalised(input, i);
         }
+        // Each layer reads `x` and writes `y`; swapping the references, not the arrays.
+        let (mut x, mut y) = (&mut a, &mut b);
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
-            crate::f32_kernel::matvec(layer.weights, &a[..layer.d_in], &mut b[..layer.d_out]);
-            for (j, y) in b[..layer.d_out].iter_mut().enumerate() {
-                let z = f32_at(layer.bias, j) + *y;
-                *y = if l == last { z } else { z.max(0.0) };
+            let z = &mut y[..layer.d_out];
+            crate::f32_kernel::matvec(layer.weights, &x[..layer.d_in], z);
+            // Plain loops over whole slices: they vectorise. (z + bias is bias + z, bit for bit.)
+            for (z, bias) in z.iter_mut().zip(layer.bias_f32()) {
+                *z += bias;
             }
-            core::mem::swap(&mut a, &mut b);
+            if l != last {
+                for z in z.iter_mut() {
+                    *z = z.max(0.0);
+                }
+            }
+            core::mem::swap(&mut x, &mut y);
         }
         let mut q = [0.0; N_ACTIONS];
-        q.copy_from_slice(&a[..N_ACTIONS]);
+        q.copy_from_slice(&x[..N_ACTIONS]);
         q
     }
 
