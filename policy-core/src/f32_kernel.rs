@@ -65,18 +65,16 @@ pub fn dot(row: &[u8], x: &[f32]) -> f32 {
 }
 
 /// x86_64 host kernels: AVX2 (two 8-lane registers hold a row's 16 partial sums) and AVX-512
-/// (one 16-lane register), chosen at run time. Four rows per pass share each load of `x`. The
-/// products and sums are separate multiply and add instructions (never FMA), lane `k` takes
-/// inputs `k`, `k + 16`, ... in order and the tree is `dot_portable`'s, so every output is the
-/// same sequence of f32 operations, bit for bit.
+/// (one 16-lane register), chosen at run time. Three (AVX2) or four (AVX-512) rows per pass
+/// share each load of `x`. The products and sums are separate multiply and add instructions
+/// (never FMA), lane `k` takes inputs `k`, `k + 16`, ... in order and the tree is
+/// `dot_portable`'s, so every output is the same sequence of f32 operations, bit for bit.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
 pub mod x86 {
     use super::LANES;
     use crate::weights::{MAX_WIDTH, f32_at};
     use core::arch::x86_64::*;
     use core::sync::atomic::{AtomicU8, Ordering};
-
-    const ROWS_PER_PASS: usize = 4;
 
     /// The layer product with AVX-512 where the CPU has it, else AVX2.
     pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
@@ -127,10 +125,11 @@ pub mod x86 {
         unsafe { _xgetbv(0) }
     }
 
-    /// One layer kernel per instruction set: passes of `ROWS_PER_PASS` rows, then single rows.
-    /// `$prepare(weights, x)` makes what `$lanes` needs besides the rows and `x`.
+    /// One layer kernel per instruction set: passes of `$rows` rows (as many as the registers
+    /// hold with room to spare; the fastest measured), then single rows. `$prepare(weights, x)`
+    /// makes what `$lanes` needs besides the rows and `x`.
     macro_rules! layer_kernel {
-        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident, $prepare:path) => {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $rows:literal, $lanes:ident, $prepare:path) => {
             $(#[$doc])*
             /// Panics unless `weights` holds `out.len()` rows of `x.len()` f32.
             ///
@@ -145,10 +144,10 @@ pub mod x86 {
                     return;
                 }
                 let prepared = $prepare(weights, x);
-                let mut rows = weights.chunks_exact(4 * d_in * ROWS_PER_PASS);
-                let mut outs = out.chunks_exact_mut(ROWS_PER_PASS);
+                let mut rows = weights.chunks_exact(4 * d_in * $rows);
+                let mut outs = out.chunks_exact_mut($rows);
                 for (w, y) in (&mut rows).zip(&mut outs) {
-                    let lanes = $lanes::<ROWS_PER_PASS>(w, x, &prepared);
+                    let lanes = $lanes::<$rows>(w, x, &prepared);
                     for (r, (y, (low, high))) in y.iter_mut().zip(lanes).enumerate() {
                         *y = finish(low, high, &w[4 * r * d_in..4 * (r + 1) * d_in], x);
                     }
@@ -165,6 +164,7 @@ pub mod x86 {
         /// AVX2 (x86-64-v3).
         matvec_avx2,
         "avx2",
+        3,
         lanes_avx2,
         nothing
     );
@@ -186,6 +186,7 @@ pub mod x86 {
         /// Any row start and width.
         matvec_avx512_unaligned,
         "avx512f",
+        4,
         lanes_avx512,
         nothing
     );
@@ -193,6 +194,7 @@ pub mod x86 {
         /// Rows whose starts are 4-byte aligned, with a multiple of `LANES` inputs.
         matvec_avx512_lines,
         "avx512f",
+        4,
         lanes_avx512_lines,
         ShiftedInput::new
     );
