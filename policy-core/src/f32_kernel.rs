@@ -84,9 +84,9 @@ pub mod x86 {
         }
     }
 
-    /// Whether this CPU and its OS run the AVX-512 kernels here and in `int8_kernel` (F, BW and
-    /// VNNI, ZMM state saved by the OS). Asked once with CPUID and XGETBV: `std`'s detection is
-    /// not available to a `no_std` crate. Valgrind's CPU has no AVX-512, so it counts AVX2.
+    /// Whether this CPU and its OS run the AVX-512 kernels here and in `int8_kernel` (F, BW, VL
+    /// and VNNI; ZMM state saved by the OS). Asked once with CPUID and XGETBV: `std`'s detection
+    /// is not available to a `no_std` crate. Valgrind's CPU has no AVX-512, so it counts AVX2.
     pub fn has_avx512() -> bool {
         const UNKNOWN: u8 = 0;
         const NO: u8 = 1;
@@ -109,12 +109,13 @@ pub mod x86 {
             return false; // no leaf 7, or no OSXSAVE (then XGETBV is undefined)
         }
         let leaf7 = __cpuid_count(7, 0);
-        let (avx512f, avx512bw, avx512vnni) = (bit(leaf7.ebx, 16), bit(leaf7.ebx, 30), bit(leaf7.ecx, 11));
+        let (avx512f, avx512bw, avx512vl) = (bit(leaf7.ebx, 16), bit(leaf7.ebx, 30), bit(leaf7.ebx, 31));
+        let avx512vnni = bit(leaf7.ecx, 11);
         // XCR0: SSE, AVX, opmask, upper ZMM0-15 and ZMM16-31 state enabled by the OS.
         const ZMM_STATE: u64 = 0b1110_0110;
         // SAFETY: OSXSAVE is set, so XGETBV exists and XCR0 is readable.
         let xcr0 = unsafe { xgetbv0() };
-        avx512f && avx512bw && avx512vnni && xcr0 & ZMM_STATE == ZMM_STATE
+        avx512f && avx512bw && avx512vl && avx512vnni && xcr0 & ZMM_STATE == ZMM_STATE
     }
 
     /// # Safety

@@ -68,9 +68,9 @@ pub mod x86 {
     }
 
     /// One layer kernel per instruction set: passes of `ROWS_PER_PASS` rows, then single rows;
-    /// `$lanes` covers the inputs up to a multiple of `$step`, the rest are added in scalar.
+    /// `$lanes` covers the inputs `..$covered(d_in)`, the rest are added in scalar.
     macro_rules! layer_kernel {
-        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident, $step:expr) => {
+        ($(#[$doc:meta])* $name:ident, $feature:literal, $lanes:ident, $covered:path) => {
             $(#[$doc])*
             /// Panics unless `weights` holds `acc.len()` rows of `x.len()` i8.
             ///
@@ -84,13 +84,13 @@ pub mod x86 {
                     acc.fill(0);
                     return;
                 }
-                let body = d_in / $step * $step;
+                let body = $covered(d_in);
                 let mut rows = weights.chunks_exact(d_in * ROWS_PER_PASS);
                 let mut outs = acc.chunks_exact_mut(ROWS_PER_PASS);
                 for (w, y) in (&mut rows).zip(&mut outs) {
                     let sums = sum4($lanes::<ROWS_PER_PASS>(w, x, body));
                     for (r, (y, sum)) in y.iter_mut().zip(sums).enumerate() {
-                        *y = sum.wrapping_add(tail(&w[r * d_in..(r + 1) * d_in], x, body));
+                        *y = if body < d_in { sum.wrapping_add(tail(&w[r * d_in..(r + 1) * d_in], x, body)) } else { sum };
                     }
                 }
                 for (w, y) in rows.remainder().chunks_exact(d_in).zip(outs.into_remainder()) {
@@ -106,15 +106,27 @@ pub mod x86 {
         matvec_avx2,
         "avx2",
         lanes_avx2,
-        16
+        whole_steps_avx2
     );
     layer_kernel!(
-        /// AVX-512 F + BW + VNNI: call only where `has_avx512()`.
+        /// AVX-512 F + BW + VL + VNNI: call only where `has_avx512()`.
         matvec_avx512,
-        "avx512f,avx512bw,avx512vnni",
+        "avx512f,avx512bw,avx512vl,avx512vnni",
         lanes_avx512,
-        32
+        all_inputs
     );
+
+    /// The AVX2 kernel steps 16 inputs at a time.
+    #[inline]
+    fn whole_steps_avx2(d_in: usize) -> usize {
+        d_in / 16 * 16
+    }
+
+    /// The AVX-512 kernel takes the last partial step with masked loads.
+    #[inline]
+    fn all_inputs(d_in: usize) -> usize {
+        d_in
+    }
 
     /// The `R` rows in `w` times `x[..body]`: per row, eight i32 lanes that sum to the product.
     #[inline]
@@ -137,19 +149,32 @@ pub mod x86 {
         lanes
     }
 
-    /// As `lanes_avx2`, 32 inputs per step; the two halves of each row's 16 lanes are added.
+    /// As `lanes_avx2`, 32 inputs per step, the last (partial) step with masked loads (masked-off
+    /// inputs read as 0 and touch no memory); the two halves of each row's 16 lanes are added.
     #[inline]
-    #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
     fn lanes_avx512<const R: usize>(w: &[u8], x: &[i16], body: usize) -> [__m256i; R] {
         const STEP: usize = 32;
         let d_in = x.len();
+        let whole = body / STEP * STEP;
         let mut lanes = [_mm512_setzero_si512(); R];
-        for i in (0..body).step_by(STEP) {
+        for i in (0..whole).step_by(STEP) {
             // SAFETY: as in `lanes_avx2`.
             unsafe {
                 let xs = _mm512_loadu_si512(x.as_ptr().add(i).cast());
                 for (r, lanes) in lanes.iter_mut().enumerate() {
                     let ws = _mm512_cvtepi8_epi16(_mm256_loadu_si256(w.as_ptr().add(r * d_in + i).cast()));
+                    *lanes = _mm512_dpwssd_epi32(*lanes, ws, xs);
+                }
+            }
+        }
+        if whole < body {
+            let mask: __mmask32 = (1 << (body - whole)) - 1;
+            // SAFETY: the mask selects inputs whole..body, in bounds as above.
+            unsafe {
+                let xs = _mm512_maskz_loadu_epi16(mask, x.as_ptr().add(whole));
+                for (r, lanes) in lanes.iter_mut().enumerate() {
+                    let ws = _mm512_cvtepi8_epi16(_mm256_maskz_loadu_epi8(mask, w.as_ptr().add(r * d_in + whole).cast()));
                     *lanes = _mm512_dpwssd_epi32(*lanes, ws, xs);
                 }
             }
