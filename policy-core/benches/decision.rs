@@ -1,4 +1,6 @@
-//! One decision on the host: push an observation, forward pass, argmax. f32 and int8.
+//! One decision on the host: push an observation, forward pass, argmax. f32 and int8. Then the
+//! layer kernels alone on a 128 x 128 layer, each instruction set this machine runs (the AVX-512
+//! kernels are picked at run time, so the decisions above use them where the CPU has them).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -26,5 +28,41 @@ fn decision(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, decision);
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+fn layer_kernels(c: &mut Criterion) {
+    use policy_core::f32_kernel::{self, x86 as f32_x86};
+    use policy_core::int8_kernel::{self, x86 as int8_x86};
+    const WIDTH: usize = 128;
+    let mut rng = Rng::new(3);
+    let weights_f32: Vec<u8> = (0..WIDTH * WIDTH).flat_map(|_| rng.uniform().to_le_bytes()).collect();
+    let x_f32: Vec<f32> = (0..WIDTH).map(|_| rng.uniform()).collect();
+    let weights_int8: Vec<u8> = (0..WIDTH * WIDTH).map(|_| rng.next_u64() as u8).collect();
+    let x_int8: Vec<i16> = (0..WIDTH).map(|_| (rng.next_u64() % 32768) as i16).collect();
+    let (mut out_f32, mut out_int8) = (vec![0.0f32; WIDTH], vec![0i32; WIDTH]);
+    let avx512 = f32_x86::has_avx512();
+    let mut group = c.benchmark_group("layer_128x128");
+    group.bench_function("f32_portable", |b| {
+        b.iter(|| {
+            for (j, y) in out_f32.iter_mut().enumerate() {
+                *y = f32_kernel::dot_portable(black_box(&weights_f32[4 * j * WIDTH..4 * (j + 1) * WIDTH]), &x_f32);
+            }
+        })
+    });
+    // SAFETY: AVX2 is enabled for the whole build; AVX-512 only where detected.
+    group.bench_function("f32_avx2", |b| b.iter(|| unsafe { f32_x86::matvec_avx2(black_box(&weights_f32), &x_f32, &mut out_f32) }));
+    if avx512 {
+        group.bench_function("f32_avx512", |b| b.iter(|| unsafe { f32_x86::matvec_avx512(black_box(&weights_f32), &x_f32, &mut out_f32) }));
+    }
+    group.bench_function("int8_portable", |b| b.iter(|| int8_kernel::matvec_portable(black_box(&weights_int8), &x_int8, &mut out_int8)));
+    group.bench_function("int8_avx2", |b| b.iter(|| unsafe { int8_x86::matvec_avx2(black_box(&weights_int8), &x_int8, &mut out_int8) }));
+    if avx512 {
+        group.bench_function("int8_avx512", |b| b.iter(|| unsafe { int8_x86::matvec_avx512(black_box(&weights_int8), &x_int8, &mut out_int8) }));
+    }
+    group.finish();
+}
+
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+fn layer_kernels(_: &mut Criterion) {}
+
+criterion_group!(benches, decision, layer_kernels);
 criterion_main!(benches);
