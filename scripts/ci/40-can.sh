@@ -14,14 +14,9 @@ cargo test --release -p can-bridge
 CARGO_TARGET_DIR=target/thumb scripts/thumb-cargo thumbv7em-none-eabihf build --release -p can-bridge --no-default-features
 
 # Build the vcan test binary on the host; it runs unchanged inside the VM (/ is shared read-only).
-test_binary=$(cargo test --release -p can-bridge --test vcan --no-run --message-format=json 2>/dev/null |
-    python3 -c 'import json,sys
-for line in sys.stdin:
-    m = json.loads(line)
-    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "vcan" and m.get("executable"):
-        print(m["executable"])')
+test_binary=$(scripts/test-binary can-bridge vcan)
 bridge_binary=$(dirname "$(dirname "$test_binary")")/can-bridge
-[ -x "$test_binary" ] && [ -x "$bridge_binary" ] || { echo "40-can: test or bridge binary missing" >&2; exit 1; }
+[ -x "$bridge_binary" ] || { echo "40-can: bridge binary $bridge_binary missing" >&2; exit 1; }
 mkdir -p target/reports
 rm -f target/reports/can-bridge.json
 VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh bash -c '

@@ -17,19 +17,9 @@ firmware/build.sh stm32f405 int8
 firmware/build.sh stm32f405 f32
 
 # Build the test binary on the host; it runs unchanged inside the VM (/ is shared read-only).
-test_binary=$(cargo test --release -p e2e-tests --test hil --no-run --message-format=json 2>/dev/null |
-    python3 -c 'import json,sys
-for line in sys.stdin:
-    m = json.loads(line)
-    if m.get("reason") == "compiler-artifact" and m["target"]["name"] == "hil" and m.get("executable"):
-        print(m["executable"])')
-[ -x "$test_binary" ] || { echo "60-hil: test binary missing" >&2; exit 1; }
+test_binary=$(scripts/test-binary e2e-tests hil)
 mkdir -p target/reports
 rm -f target/reports/hil.json
-# Open: the firmware-runner lockstep comparison has not passed inside the VM (QEMU nested in the
-# emulated VM does not open its serial socket within firmware-host's 10 s start window); the
-# full D3 firmware chain below runs the same path and is asserted.
 VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh \
-    "$test_binary" --include-ignored --test-threads=1 --nocapture --color never \
-    --skip lockstep_firmware_runner_over_vcan_matches_eval
+    "$test_binary" --include-ignored --test-threads=1 --nocapture --color never
 cat target/reports/hil.json
