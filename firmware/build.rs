@@ -4,10 +4,13 @@
 use std::path::{Path, PathBuf};
 
 use firmware_host::fixtures::{self, GOLDEN_ENV, WEIGHTS_ENV};
-use policy_core::Precision;
+use policy_core::{Network, Precision};
 
-/// (board feature, Rust target, whether f32 weights fit its flash)
-const BOARDS: [(&str, &str, bool); 2] = [("stm32f405", "thumbv7em-none-eabihf", true), ("nrf51822", "thumbv6m-none-eabi", false)];
+/// (board feature, Rust target, whether f32 weights fit its flash, whether the core has SMLAD:
+/// then the int8 hidden layers' weights are also embedded widened to i16, see policy-core's
+/// `Network::attach_widened`)
+const BOARDS: [(&str, &str, bool, bool); 2] =
+    [("stm32f405", "thumbv7em-none-eabihf", true, true), ("nrf51822", "thumbv6m-none-eabi", false, false)];
 const PRECISION_ENV: &str = "CRAWLER_PRECISION";
 
 fn fail(message: impl std::fmt::Display) -> ! {
@@ -21,8 +24,8 @@ fn main() {
     let repo_root = manifest.join("..");
     let target = std::env::var("TARGET").unwrap_or_default();
 
-    let enabled: Vec<_> = BOARDS.iter().filter(|(b, _, _)| std::env::var_os(format!("CARGO_FEATURE_{}", b.to_uppercase())).is_some()).collect();
-    let &&(board, board_target, f32_fits) = match enabled.as_slice() {
+    let enabled: Vec<_> = BOARDS.iter().filter(|(b, _, _, _)| std::env::var_os(format!("CARGO_FEATURE_{}", b.to_uppercase())).is_some()).collect();
+    let &&(board, board_target, f32_fits, has_smlad) = match enabled.as_slice() {
         [one] => one,
         _ => fail("enable exactly one board feature: --features stm32f405 or --features nrf51822"),
     };
@@ -66,11 +69,22 @@ fn main() {
     let (golden, golden_origin) = fixtures::select_golden(&weights).unwrap_or_else(|e| fail(e));
     write(&out.join("weights.postcard"), &weights.bytes);
     write(&out.join("golden.postcard"), &golden);
+    let widened = match precision {
+        Precision::Int8 if has_smlad => {
+            let network = Network::from_bytes(&weights.bytes).unwrap_or_else(|e| fail(format!("weights {}: {e}", weights.origin)));
+            network.widened_weights().unwrap_or_else(|e| fail(format!("weights {}: {e}", weights.origin)))
+        }
+        _ => Vec::new(),
+    };
+    write(&out.join("widened.bin"), &widened);
     let precision_name = match precision {
         Precision::F32 => "f32",
         Precision::Int8 => "int8",
     };
     println!("cargo:warning={board} {precision_name}: weights {} ({} bytes)", weights.origin, weights.bytes.len());
+    if !widened.is_empty() {
+        println!("cargo:warning={board} {precision_name}: hidden-layer weights widened to i16 for SMLAD ({} bytes)", widened.len());
+    }
     println!("cargo:warning={board} {precision_name}: golden {} ({} bytes)", golden_origin, golden.len());
     println!("cargo:rustc-env=CRAWLER_WEIGHTS_ORIGIN={}", weights.origin);
     println!("cargo:rustc-env=CRAWLER_GOLDEN_ORIGIN={golden_origin}");

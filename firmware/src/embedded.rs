@@ -1,16 +1,53 @@
 //! The weights and golden files the build script chose, embedded in flash.
 
+use policy_core::{Network, Policy, STACK_LEN, WeightsError, WidenedError};
+
 /// `include_bytes!` data aligned to 4 bytes, so word loads from the weights are aligned where
 /// the file's layout allows it.
 #[repr(C, align(4))]
 struct Aligned<T: ?Sized>(T);
 
 static WEIGHTS: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/weights.postcard")));
+static WIDENED: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/widened.bin")));
 static GOLDEN: &Aligned<[u8]> = &Aligned(*include_bytes!(concat!(env!("OUT_DIR"), "/golden.postcard")));
 
 /// The policy's weights file (validated at start by `Policy::from_bytes`).
 pub fn weights() -> &'static [u8] {
     &WEIGHTS.0
+}
+
+/// The int8 hidden layers' weights widened to i16 (policy-core's `Network::widened_weights`), made
+/// by the build for cores with SMLAD, empty otherwise: twice those weights' bytes of flash for a
+/// kernel that multiplies them without unpacking bytes. [`policy`] checks every value against
+/// the weights file before using them.
+pub fn widened() -> &'static [u8] {
+    &WIDENED.0
+}
+
+/// Why the embedded policy was refused.
+#[derive(Debug)]
+pub enum PolicyError {
+    Weights(WeightsError),
+    Widened(WidenedError),
+}
+
+impl core::fmt::Display for PolicyError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Weights(e) => write!(f, "embedded weights: {e}"),
+            Self::Widened(e) => write!(f, "embedded {e}"),
+        }
+    }
+}
+
+/// The embedded policy: the weights file decoded and validated, with the widened weights
+/// attached where the build made them.
+pub fn policy() -> Result<Policy<'static, STACK_LEN>, PolicyError> {
+    let mut network = Network::from_bytes(weights()).map_err(PolicyError::Weights)?;
+    if !widened().is_empty() {
+        network.attach_widened(widened()).map_err(PolicyError::Widened)?;
+    }
+    Policy::new(network).map_err(PolicyError::Weights)
 }
 
 /// Observations with the host's actions, for the self-test.

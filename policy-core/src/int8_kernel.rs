@@ -46,6 +46,25 @@ pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     matvec_portable(weights, x, acc);
 }
 
+/// The layer product with i16 weights (little-endian bytes, `acc.len()` rows of `x.len()`): the
+/// int8 weights widened once (see `Network::attach_widened`), so a DSP core multiplies pairs as
+/// they lie in memory instead of unpacking bytes. Same wrapping i32 sums as `matvec`.
+pub fn matvec_widened(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+    #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
+    dsp::matvec_widened(weights, x, acc);
+    #[cfg(not(all(target_arch = "arm", target_feature = "dsp")))]
+    matvec_widened_portable(weights, x, acc);
+}
+
+/// Portable `matvec_widened`: any target, any shape.
+pub fn matvec_widened_portable(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+    let d_in = x.len();
+    assert!(weights.len() == 2 * d_in * acc.len(), "matvec_widened: weights are not acc.len() rows of x.len() i16");
+    for (a, row) in acc.iter_mut().zip(weights.chunks_exact(2 * d_in.max(1))) {
+        *a = row.chunks_exact(2).zip(x).map(|(w, &x)| i16::from_le_bytes([w[0], w[1]]) as i32 * x as i32).fold(0, i32::wrapping_add);
+    }
+}
+
 /// x86_64 host kernels. VPMOVSXBW widens the i8 weights to i16 and VPMADDWD multiplies them
 /// with the activations, adding adjacent pairs into i32 lanes (AVX2, 16 inputs per step), or
 /// VPDPWSSD does both and the accumulation in one instruction (AVX-512 VNNI, 32 inputs per step,
@@ -350,6 +369,156 @@ pub mod dsp {
             );
         }
         a0
+    }
+
+    /// Words (of two i16) per row and pass of `rows2`'s unrolled loop: four LDM of four.
+    const WIDE_WORDS_PER_ITERATION: usize = 16;
+
+    /// `super::matvec_widened` with SMLAD on the pairs as stored: two rows per pass, each LDM
+    /// loads four words of a row or of `x`, so 16 multiply-accumulates cost 11 instructions.
+    /// Shapes LDM cannot read (odd `d_in`, rows or `x` not word-aligned) take the portable loop.
+    pub fn matvec_widened(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+        let (d_in, d_out) = (x.len(), acc.len());
+        assert!(weights.len() == 2 * d_in * d_out, "matvec_widened: weights are not acc.len() rows of x.len() i16");
+        let word_aligned = |p: *const u8| p as usize % 4 == 0;
+        if d_in == 0 || d_in % 2 != 0 || !word_aligned(weights.as_ptr()) || !word_aligned(x.as_ptr().cast()) {
+            return super::matvec_widened_portable(weights, x, acc);
+        }
+        let words = d_in / 2;
+        let (iterations, rest) = (words / WIDE_WORDS_PER_ITERATION, words % WIDE_WORDS_PER_ITERATION);
+        let row_bytes = 2 * d_in;
+        for (rows, sums) in weights.chunks_exact(2 * row_bytes).zip(acc.chunks_exact_mut(2)) {
+            // SAFETY: `rows` holds two rows of `row_bytes`, `x` has `words` words, all word-aligned
+            // (checked above) as LDM needs.
+            let (s0, s1) = unsafe { rows2(rows.as_ptr(), rows.as_ptr().add(row_bytes), x.as_ptr().cast(), iterations, rest) };
+            sums[0] = s0;
+            sums[1] = s1;
+        }
+        if let Some(last) = acc.chunks_exact_mut(2).into_remainder().first_mut() {
+            let row = weights[weights.len() - row_bytes..].as_ptr();
+            // SAFETY: as above; the odd last row is read twice and its second sum dropped.
+            *last = unsafe { rows2(row, row, x.as_ptr().cast(), iterations, rest) }.0;
+        }
+    }
+
+    /// Two rows of i16 pairs against `x`: `iterations` x 16 words, then `rest` single words.
+    /// Fourteen registers: r6 and r7 (which asm operands may not name) are saved on the stack.
+    unsafe fn rows2(row0: *const u8, row1: *const u8, x: *const u32, iterations: usize, rest: usize) -> (i32, i32) {
+        let (a0, a1): (i32, i32);
+        macro_rules! block {
+            () => {
+                concat!(
+                    "ldm r12!, {{r3, r4, r5, r6}}\n",
+                    "ldm r2!, {{r8, r9, r10, r11}}\n",
+                    "smlad r0, r8, r3, r0\n",
+                    "smlad r0, r9, r4, r0\n",
+                    "smlad r0, r10, r5, r0\n",
+                    "smlad r0, r11, r6, r0\n",
+                    "ldm lr!, {{r8, r9, r10, r11}}\n",
+                    "smlad r1, r8, r3, r1\n",
+                    "smlad r1, r9, r4, r1\n",
+                    "smlad r1, r10, r5, r1\n",
+                    "smlad r1, r11, r6, r1\n",
+                )
+            };
+        }
+        // SAFETY: the caller guarantees the reads are in bounds and aligned; r4, r6 and r7 are
+        // restored before the block ends (r4 carries `rest` across the main loop).
+        unsafe {
+            core::arch::asm!(
+                "push {{r4, r6, r7}}",
+                "movs r7, r3",
+                "beq 3f",
+                "2:",
+                block!(),
+                block!(),
+                block!(),
+                block!(),
+                "subs r7, r7, #1",
+                "bne 2b",
+                "3:",
+                "ldr r7, [sp]",
+                "cbz r7, 5f",
+                "4:",
+                "ldr r3, [r12], #4",
+                "ldr r8, [r2], #4",
+                "smlad r0, r8, r3, r0",
+                "ldr r9, [lr], #4",
+                "smlad r1, r9, r3, r1",
+                "subs r7, r7, #1",
+                "bne 4b",
+                "5:",
+                "pop {{r4, r6, r7}}",
+                inout("r0") 0i32 => a0,
+                inout("r1") 0i32 => a1,
+                inout("r2") row0 => _,
+                inout("lr") row1 => _,
+                inout("r12") x => _,
+                inout("r3") iterations => _,
+                inout("r4") rest => _,
+                out("r5") _,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                options(readonly),
+            );
+        }
+        (a0, a1)
+    }
+
+    /// One row of i16 weights (little-endian bytes) times i16 activations, summed in i64 with
+    /// SMLALD: the output layer's product. `None` for shapes LDM cannot read (as above).
+    pub fn dot_i16(row: &[u8], x: &[i16]) -> Option<i64> {
+        let word_aligned = |p: *const u8| p as usize % 4 == 0;
+        if row.len() != 2 * x.len() || x.is_empty() || x.len() % 2 != 0 || !word_aligned(row.as_ptr()) || !word_aligned(x.as_ptr().cast()) {
+            return None;
+        }
+        let words = x.len() / 2;
+        let (iterations, rest) = (words / 4, words % 4);
+        let (lo, hi): (u32, i32);
+        // SAFETY: `row` and `x` hold `words` aligned words each (checked); r6 and r7 are restored.
+        unsafe {
+            core::arch::asm!(
+                "push {{r6, r7}}",
+                "movs r7, r3",
+                "beq 3f",
+                "2:",
+                "ldm r12!, {{r3, r4, r5, r6}}",
+                "ldm r2!, {{r8, r9, r10, r11}}",
+                "smlald r0, r1, r8, r3",
+                "smlald r0, r1, r9, r4",
+                "smlald r0, r1, r10, r5",
+                "smlald r0, r1, r11, r6",
+                "subs r7, r7, #1",
+                "bne 2b",
+                "3:",
+                "cmp lr, #0",
+                "beq 5f",
+                "4:",
+                "ldr r3, [r12], #4",
+                "ldr r8, [r2], #4",
+                "smlald r0, r1, r8, r3",
+                "subs lr, lr, #1",
+                "bne 4b",
+                "5:",
+                "pop {{r6, r7}}",
+                inout("r0") 0u32 => lo,
+                inout("r1") 0i32 => hi,
+                inout("r2") row.as_ptr() => _,
+                inout("r12") x.as_ptr() => _,
+                inout("r3") iterations => _,
+                inout("lr") rest => _,
+                out("r4") _,
+                out("r5") _,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                options(readonly),
+            );
+        }
+        Some(((hi as i64) << 32) | lo as i64)
     }
 }
 

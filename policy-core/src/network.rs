@@ -15,6 +15,8 @@ pub struct Layer<'a> {
     bias: &'a [u8],
     multiplier: &'a [u8],
     shift: &'a [u8],
+    /// The weights as little-endian i16, checked equal (`Network::attach_widened`); empty if none.
+    widened: &'a [u8],
 }
 
 /// Shapes only: the arrays are tens of kilobytes.
@@ -54,6 +56,34 @@ pub struct Network<'a> {
     output_scale: f32,
     layers: heapless::Vec<Layer<'a>, MAX_LAYERS>,
 }
+
+/// Why [`Network::attach_widened`] refused a blob.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WidenedError {
+    /// Only int8 networks have weights to widen.
+    NotInt8,
+    /// The blob is not every hidden layer's weights as i16 (with padding).
+    Length { expected: usize, found: usize },
+    /// The blob does not start on a 4-byte boundary (the kernels load words).
+    Misaligned,
+    /// A value differs from the weights file's (`index` = the layer's weight count: non-zero padding).
+    Mismatch { layer: usize, index: usize },
+}
+
+impl fmt::Display for WidenedError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NotInt8 => write!(f, "widened weights: the network is not int8"),
+            Self::Length { expected, found } => write!(f, "widened weights: {found} bytes, the network's hidden layers need {expected}"),
+            Self::Misaligned => write!(f, "widened weights: the blob does not start on a 4-byte boundary"),
+            Self::Mismatch { layer, index } => {
+                write!(f, "widened weights: layer {layer} value {index} differs from the weights file")
+            }
+        }
+    }
+}
+
+impl core::error::Error for WidenedError {}
 
 /// The input slice does not have the network's input width.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -110,6 +140,7 @@ impl<'a> Network<'a> {
                 bias: raw.bias.checked()?,
                 multiplier: raw.multiplier.checked()?,
                 shift: raw.shift.checked()?,
+                widened: &[],
             };
             if int8 && l + 1 == body.layers.len() {
                 // The output layer: 16-bit weights, 64-bit biases, no requantisation.
@@ -152,6 +183,71 @@ impl<'a> Network<'a> {
             output_scale: body.output_scale,
             layers,
         })
+    }
+
+    /// Bytes of the blob `attach_widened` takes: every int8 hidden layer's weights as
+    /// little-endian i16, layer after layer, each padded to a 4-byte boundary.
+    fn widened_len(&self) -> usize {
+        self.hidden_layers().iter().map(|l| (2 * l.d_in * l.d_out).next_multiple_of(4)).sum()
+    }
+
+    /// The layers with requantised int8 weights (all but the output layer); none for f32.
+    fn hidden_layers(&self) -> &[Layer<'a>] {
+        match self.precision {
+            Precision::Int8 => &self.layers[..self.layers.len() - 1],
+            Precision::F32 => &[],
+        }
+    }
+
+    /// The blob for [`Network::attach_widened`], built on the host (e.g. by a firmware build).
+    #[cfg(feature = "alloc")]
+    pub fn widened_weights(&self) -> Result<alloc::vec::Vec<u8>, WidenedError> {
+        if self.precision != Precision::Int8 {
+            return Err(WidenedError::NotInt8);
+        }
+        let mut blob = alloc::vec::Vec::with_capacity(self.widened_len());
+        for layer in self.hidden_layers() {
+            blob.extend(layer.weights.iter().flat_map(|&w| (w as i8 as i16).to_le_bytes()));
+            blob.resize(blob.len().next_multiple_of(4), 0);
+        }
+        Ok(blob)
+    }
+
+    /// Multiplies the hidden layers with `blob` (from [`Network::widened_weights`], e.g. kept in
+    /// flash beside the weights file) instead of the file's int8 weights: a Cortex-M4's SMLAD
+    /// then multiplies weight pairs as they lie in memory instead of unpacking bytes first, for
+    /// twice the weights' flash. Every value is checked against the file, so the results stay
+    /// bit-identical; on a refusal nothing is attached.
+    pub fn attach_widened(&mut self, blob: &'a [u8]) -> Result<(), WidenedError> {
+        if self.precision != Precision::Int8 {
+            return Err(WidenedError::NotInt8);
+        }
+        let expected = self.widened_len();
+        if blob.len() != expected {
+            return Err(WidenedError::Length { expected, found: blob.len() });
+        }
+        if !(blob.as_ptr() as usize).is_multiple_of(4) {
+            return Err(WidenedError::Misaligned);
+        }
+        let mut parts = heapless::Vec::<&'a [u8], MAX_LAYERS>::new();
+        let mut rest = blob;
+        for (l, layer) in self.hidden_layers().iter().enumerate() {
+            let (part, next) = rest.split_at((2 * layer.d_in * layer.d_out).next_multiple_of(4));
+            let values = part.chunks_exact(2).map(|b| i16::from_le_bytes([b[0], b[1]]));
+            let padding_is_zero = part[2 * layer.weights.len()..].iter().all(|&b| b == 0);
+            if let Some(index) = values.zip(layer.weights).position(|(v, &w)| v != w as i8 as i16) {
+                return Err(WidenedError::Mismatch { layer: l, index });
+            }
+            if !padding_is_zero {
+                return Err(WidenedError::Mismatch { layer: l, index: layer.weights.len() });
+            }
+            let _ = parts.push(&part[..2 * layer.weights.len()]);
+            rest = next;
+        }
+        for (layer, part) in self.layers.iter_mut().zip(parts) {
+            layer.widened = part;
+        }
+        Ok(())
     }
 
     pub fn precision(&self) -> Precision {
@@ -247,31 +343,39 @@ impl<'a> Network<'a> {
 
     fn forward_int8(&self, input: &[f32]) -> [i64; N_ACTIONS] {
         // 16-bit activations: inputs -32767..=32767, ReLU outputs 0..=32767.
-        let mut a = [0i16; MAX_WIDTH];
-        let mut b = [0i16; MAX_WIDTH];
-        for (i, x) in a[..input.len()].iter_mut().enumerate() {
-            *x = quantise_input(self.normalised(input, i) * self.input_quant_scale);
+        let (mut a, mut b) = (Activations([0; MAX_WIDTH]), Activations([0; MAX_WIDTH]));
+        let (mut x, mut y) = (&mut a.0, &mut b.0);
+        for (i, v) in x[..input.len()].iter_mut().enumerate() {
+            *v = quantise_input(self.normalised(input, i) * self.input_quant_scale);
         }
         let (output, hidden) = self.layers.split_last().expect("validated: at least one layer");
         // Overwritten by every layer: zeroed once.
         let mut products = [0i32; MAX_WIDTH];
         for layer in hidden {
-            crate::int8_kernel::matvec(layer.weights, &a[..layer.d_in], &mut products[..layer.d_out]);
-            for j in 0..layer.d_out {
-                let acc = i32_at(layer.bias, j).wrapping_add(products[j]);
-                // ReLU and saturation in one clamp.
-                b[j] = requantise(acc, i32_at(layer.multiplier, j), layer.shift[j]).clamp(0, ACTIVATION_MAX as i32) as i16;
+            let (inputs, products) = (&x[..layer.d_in], &mut products[..layer.d_out]);
+            if layer.widened.is_empty() {
+                crate::int8_kernel::matvec(layer.weights, inputs, products);
+            } else {
+                crate::int8_kernel::matvec_widened(layer.widened, inputs, products);
             }
-            core::mem::swap(&mut a, &mut b);
+            let (bias, multiplier) = (layer.bias.as_chunks::<4>().0, layer.multiplier.as_chunks::<4>().0);
+            for ((((y, &product), bias), multiplier), &shift) in y.iter_mut().zip(products.iter()).zip(bias).zip(multiplier).zip(layer.shift) {
+                *y = requantise_relu(i32::from_le_bytes(*bias).wrapping_add(product), i32::from_le_bytes(*multiplier), shift);
+            }
+            core::mem::swap(&mut x, &mut y);
         }
         let mut q = [0i64; N_ACTIONS];
         for (j, q) in q.iter_mut().enumerate() {
             let row = &output.weights[j * output.d_in * 2..(j + 1) * output.d_in * 2];
-            *q = i64_at(output.bias, j).wrapping_add(dot_i16(row, &a[..output.d_in]));
+            *q = i64_at(output.bias, j).wrapping_add(dot_i16(row, &x[..output.d_in]));
         }
         q
     }
 }
+
+/// Activations, word-aligned so DSP kernels can load them in pairs.
+#[repr(align(4))]
+struct Activations([i16; MAX_WIDTH]);
 
 fn check_len(blob: &[u8], expected: usize, layer: Option<usize>, field: Field) -> Result<(), WeightsError> {
     if blob.len() == expected { Ok(()) } else { Err(WeightsError::BlobLength { layer, field, expected, found: blob.len() }) }
@@ -289,6 +393,10 @@ fn check_f32_blob(blob: &[u8], count: usize, layer: Option<usize>, field: Field)
 /// summed in i64 (2^15 x 2^15 x MAX_WIDTH cannot overflow it). 1,152 of the 66,944 MACs: the
 /// plain loop is fast enough everywhere.
 fn dot_i16(row: &[u8], x: &[i16]) -> i64 {
+    #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
+    if let Some(sum) = crate::int8_kernel::dsp::dot_i16(row, x) {
+        return sum;
+    }
     row.chunks_exact(2).zip(x).map(|(w, &x)| i16::from_le_bytes([w[0], w[1]]) as i64 * x as i64).sum()
 }
 
@@ -297,8 +405,24 @@ pub const ACTIVATION_MAX: i16 = i16::MAX;
 
 /// Round to nearest and saturate to the symmetric 16-bit range.
 fn quantise_input(scaled: f32) -> i16 {
-    // Casting a float to an integer saturates and maps NaN to 0 in Rust.
-    (libm::roundf(scaled) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16
+    // libm's `roundf`: adding the largest f32 below 0.5 (with the value's sign) and truncating
+    // rounds half away from zero for every f32; the cast truncates, saturates and maps NaN to 0.
+    const BELOW_HALF: f32 = 0.5 - f32::EPSILON / 4.0;
+    ((scaled + BELOW_HALF.copysign(scaled)) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16
+}
+
+/// `requantise(acc, multiplier, shift).clamp(0, ACTIVATION_MAX)`: the hidden layers' ReLU output.
+/// For shift >= 33 (the usual case) in 32-bit steps: with p = acc * multiplier,
+/// (p + 2^(s-1)) >> s == ((p >> (s-1)) + 1) >> 1 and p >> (s-1) == (p >> 32) >> (s-33), where
+/// p >> 32 is the high word of the product and fits i32 (|p| <= 2^62).
+fn requantise_relu(acc: i32, multiplier: i32, shift: u8) -> i16 {
+    let rounded = if shift >= 33 {
+        let high = ((acc as i64 * multiplier as i64) >> 32) as i32;
+        ((high >> (shift - 33)) + 1) >> 1
+    } else {
+        requantise(acc, multiplier, shift)
+    };
+    rounded.clamp(0, ACTIVATION_MAX as i32) as i16
 }
 
 /// acc * multiplier * 2^-shift, rounded half up, saturated to i32: the TFLite Micro / CMSIS-NN
@@ -337,6 +461,45 @@ mod tests {
         assert_eq!(argmax(&[f32::NAN; N_ACTIONS]), Action::Stop);
     }
 
+    /// xorshift64: test data without a dependency.
+    fn values(seed: u64) -> impl Iterator<Item = u64> {
+        let mut s = seed | 1;
+        core::iter::repeat_with(move || {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            s
+        })
+    }
+
+    #[test]
+    fn requantise_relu_equals_requantise_then_clamp() {
+        let edges = [i32::MIN, i32::MIN + 1, -1, 0, 1, i32::MAX];
+        let random = values(7).take(400_000).map(|v| (v as i32, (1 << 30) + (v >> 34) as i32 % (1 << 30), 1 + (v >> 40) as u8 % 62));
+        let extremes = edges.iter().flat_map(|&acc| {
+            [1 << 30, (1 << 30) + 1, i32::MAX].into_iter().flat_map(move |m| (1..=62).map(move |s| (acc, m, s)))
+        });
+        for (acc, multiplier, shift) in random.chain(extremes) {
+            let expected = requantise(acc, multiplier, shift).clamp(0, ACTIVATION_MAX as i32) as i16;
+            assert_eq!(requantise_relu(acc, multiplier, shift), expected, "{acc} * {multiplier} >> {shift}");
+        }
+    }
+
+    #[test]
+    fn quantise_input_rounds_half_away_from_zero_like_roundf() {
+        let reference = |v: f32| (libm::roundf(v) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16;
+        let special = [0.5, -0.5, 1.5, -1.5, 2.5, 0.49999997, -0.49999997, 32766.5, -32766.5, 32767.5, 8388607.5, 1e30, -1e30];
+        let special = special.into_iter().chain([f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MIN_POSITIVE, -0.0]);
+        // Random bit patterns (every magnitude), and values near the 16-bit range in quarter steps.
+        let random = values(11).take(400_000).map(|v| f32::from_bits(v as u32));
+        let near = (-140_000..140_000).map(|q| q as f32 * 0.25);
+        // Every half-integer of the range and its two neighbours, where rounding decides.
+        let halves = (-33_000..33_000).map(|k| k as f32 + 0.5).flat_map(|h| [h.next_down(), h, h.next_up()]);
+        for v in special.chain(random).chain(near).chain(halves) {
+            assert_eq!(quantise_input(v), reference(v), "{v:e} ({:#x})", v.to_bits());
+        }
+    }
+
     #[test]
     fn requantise_rounds_half_up_and_saturates() {
         // multiplier 2^30 with shift 31 is x 0.5.
@@ -355,6 +518,57 @@ mod tests {
         }
         let naive: f64 = x.iter().zip(&w).map(|(&a, &b)| a as f64 * b as f64).sum();
         assert!((crate::f32_kernel::dot(&row, &x) as f64 - naive).abs() < 1e-5);
+    }
+}
+
+#[cfg(all(test, feature = "alloc"))]
+mod widened_tests {
+    use super::*;
+    use crate::encode::FloatNetwork;
+    use crate::stand_in::{PAPER_SIZES, Rng};
+    use alloc::vec::Vec;
+
+    /// Word-aligned storage for a blob, as firmware flash gives it.
+    fn aligned(bytes: &[u8]) -> Vec<u32> {
+        bytes.chunks(4).map(|c| c.iter().rev().fold(0u32, |w, &b| w << 8 | b as u32)).collect()
+    }
+
+    fn as_bytes(words: &[u32]) -> &[u8] {
+        // SAFETY: u32 has no padding and any byte pattern is a valid u8.
+        unsafe { core::slice::from_raw_parts(words.as_ptr().cast(), words.len() * 4) }
+    }
+
+    #[test]
+    fn widened_weights_give_the_same_outputs_and_are_checked_against_the_file() {
+        // Odd widths too: each layer's part is padded to a word.
+        for sizes in [PAPER_SIZES.to_vec(), alloc::vec![OBS_LEN * 10, 7, 5, N_ACTIONS]] {
+            let float = FloatNetwork::stand_in(3, &sizes);
+            let mut rng = Rng::new(5);
+            let inputs: Vec<Vec<f32>> = (0..20).map(|_| float.stand_in_input(&mut rng)).collect();
+            let bytes = float.quantise(&inputs).unwrap();
+            let plain = Network::from_bytes(&bytes).unwrap();
+            let words = aligned(&plain.widened_weights().unwrap());
+            let blob = as_bytes(&words);
+            let mut widened = plain.clone();
+            widened.attach_widened(blob).unwrap();
+            for input in &inputs {
+                assert_eq!(widened.q_values_int8(input).unwrap(), plain.q_values_int8(input).unwrap());
+            }
+
+            let mut shifted = words.clone();
+            shifted.push(0);
+            let second_layer = (2 * sizes[0] * sizes[1]).next_multiple_of(4);
+            let mut corrupted = words.clone();
+            corrupted[(second_layer + 6) / 4] ^= 1 << 16;
+            let mut refused = plain.clone();
+            assert_eq!(refused.attach_widened(&blob[..blob.len() - 4]), Err(WidenedError::Length { expected: blob.len(), found: blob.len() - 4 }));
+            assert_eq!(refused.attach_widened(&as_bytes(&shifted)[2..blob.len() + 2]), Err(WidenedError::Misaligned));
+            assert_eq!(refused.attach_widened(as_bytes(&corrupted)), Err(WidenedError::Mismatch { layer: 1, index: 3 }));
+            let f32_bytes = float.encode().unwrap();
+            assert_eq!(Network::from_bytes(&f32_bytes).unwrap().attach_widened(blob), Err(WidenedError::NotInt8));
+            // Nothing was attached by the refusals: still the file's weights.
+            assert!(refused.layers().iter().all(|l| l.widened.is_empty()));
+        }
     }
 }
 

@@ -7,13 +7,12 @@ use cortex_m_rt::entry;
 use crawler_firmware::board::{self, SerialPort};
 use crawler_firmware::embedded;
 use policy_core::link::{self, FrameReader, Responder};
-use policy_core::{Policy, STACK_LEN};
 
 #[entry]
 fn main() -> ! {
     let mut board = board::init();
     // The build validated these weights; a failure here means corrupted flash: halt (panic).
-    let policy = match Policy::<STACK_LEN>::from_bytes(embedded::weights()) {
+    let policy = match embedded::policy() {
         Ok(policy) => policy,
         Err(_) => panic!("embedded weights rejected"),
     };

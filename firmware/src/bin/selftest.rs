@@ -10,7 +10,7 @@ use crawler_firmware::board::{self, CPU, NAME};
 use crawler_firmware::embedded::{self, GOLDEN_ORIGIN, PRECISION, TARGET, WEIGHTS_ORIGIN};
 use crawler_firmware::measure::{InstructionCounter, repaint_stack, stack_high_water_bytes};
 use policy_core::golden::Golden;
-use policy_core::{N_ACTIONS, Policy, STACK_LEN};
+use policy_core::N_ACTIONS;
 
 /// Mismatching steps printed in full; the rest are only counted.
 const PRINTED_MISMATCHES: u32 = 5;
@@ -26,7 +26,8 @@ fn main() -> ! {
     let board = board::init();
     hprintln!("crawler firmware self-test: board {} ({}), {} weights: {}", NAME, CPU, PRECISION, WEIGHTS_ORIGIN);
     hprintln!("golden file: {}", GOLDEN_ORIGIN);
-    let mut policy = Policy::<STACK_LEN>::from_bytes(embedded::weights()).unwrap_or_else(|e| fail(&e));
+    let mut policy = embedded::policy().unwrap_or_else(|e| fail(&e));
+    hprintln!("widened hidden-layer weights (SMLAD kernel): {} bytes", embedded::widened().len());
     let golden = Golden::from_bytes(embedded::golden()).unwrap_or_else(|e| fail(&e));
     golden.check_weights(embedded::weights()).unwrap_or_else(|e| fail(&e));
     let mut counter = InstructionCounter::calibrate(board.timer);
@@ -98,14 +99,19 @@ fn main() -> ! {
     loop {}
 }
 
-/// The SMLAD kernel against the portable one on shapes that exercise every path (passes of
-/// three rows, left-over rows, inputs beyond the 16-wide loop, no loop at all) and on extreme
-/// values (weights -128/127, activations -127..=255).
+/// The SMLAD kernels against the portable ones on shapes that exercise every path (passes of
+/// three or two rows, left-over rows, inputs beyond the unrolled loops, no loop at all, odd
+/// widths) and on extreme values (weights -128/127, activations -32767..=32767): the int8
+/// kernel, the widened one (given the same weights as i16) and the output layer's i16 x i16 dot
+/// product in i64 (weights -32768..=32767).
 #[cfg(target_feature = "dsp")]
 #[inline(never)] // its buffers must not sit in main's frame, under the measured stack
 fn check_dsp_kernel() {
     use policy_core::int8_kernel::{dsp, matvec_portable};
-    const SHAPES: [(usize, usize); 7] = [(130, 16), (128, 9), (256, 4), (16, 3), (17, 5), (7, 2), (1, 1)];
+    const SHAPES: [(usize, usize); 8] = [(130, 16), (128, 9), (256, 4), (16, 3), (17, 5), (6, 3), (7, 2), (1, 1)];
+    /// Word-aligned like the network's buffers, so the LDM paths run rather than the fallbacks.
+    #[repr(align(4))]
+    struct Aligned<T>(T);
     let mut seed = 0x2545_F491u32;
     let mut next = move || {
         seed ^= seed << 13;
@@ -113,30 +119,41 @@ fn check_dsp_kernel() {
         seed ^= seed << 5;
         seed
     };
-    // Small enough that this check's stack frame stays below the policy's.
-    let mut weights = [0u8; 130 * 16];
-    let mut x = [0i16; 256];
+    let mut weights = Aligned([0u8; 130 * 16]);
+    let mut widened = Aligned([0u8; 2 * 130 * 16]);
+    let mut x = Aligned([0i16; 256]);
     let (mut cases, mut differences) = (0u32, 0u32);
     for (d_in, d_out) in SHAPES {
         for _ in 0..4 {
-            for w in &mut weights[..d_in * d_out] {
+            let (weights, widened, x) = (&mut weights.0[..d_in * d_out], &mut widened.0[..2 * d_in * d_out], &mut x.0[..d_in]);
+            for (w, wide) in weights.iter_mut().zip(widened.chunks_exact_mut(2)) {
                 let v = next();
                 *w = [0x80, 0x7F, 0x81, v as u8][(v >> 8) as usize % 4];
+                wide.copy_from_slice(&(*w as i8 as i16).to_le_bytes());
             }
-            for a in &mut x[..d_in] {
+            for a in x.iter_mut() {
                 let v = next();
-                *a = [-127, 255, 0, (v % 383) as i16 - 127][(v >> 9) as usize % 4];
+                *a = [-32767, 32767, 0, ((v % 65535) as i32 - 32767) as i16][(v >> 20) as usize % 4];
             }
-            let (mut fast, mut portable) = ([0i32; 16], [0i32; 16]);
-            dsp::matvec(&weights[..d_in * d_out], &x[..d_in], &mut fast[..d_out]);
-            matvec_portable(&weights[..d_in * d_out], &x[..d_in], &mut portable[..d_out]);
+            let (mut fast, mut wide, mut portable) = ([0i32; 16], [0i32; 16], [0i32; 16]);
+            dsp::matvec(weights, x, &mut fast[..d_out]);
+            dsp::matvec_widened(widened, x, &mut wide[..d_out]);
+            matvec_portable(weights, x, &mut portable[..d_out]);
             cases += 1;
-            differences += (fast != portable) as u32;
+            differences += (fast != portable || wide != portable) as u32;
+            // The output layer's product, on the widened buffer refilled with any i16.
+            for b in widened.iter_mut() {
+                *b = next() as u8;
+            }
+            let row = &widened[..2 * d_in];
+            let plain: i64 = row.chunks_exact(2).zip(x.iter()).map(|(w, &x)| i16::from_le_bytes([w[0], w[1]]) as i64 * x as i64).sum();
+            let fits = d_in % 2 == 0;
+            differences += (dsp::dot_i16(row, x) != fits.then_some(plain)) as u32;
         }
     }
-    hprintln!("SMLAD kernel vs portable kernel: {} cases, {} differ", cases, differences);
+    hprintln!("SMLAD kernels vs portable kernels: {} cases, {} differ", cases, differences);
     if differences > 0 {
-        fail(&"the SMLAD kernel differs from the portable kernel");
+        fail(&"an SMLAD kernel differs from the portable kernel");
     }
 }
 
