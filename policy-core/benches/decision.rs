@@ -1,6 +1,8 @@
 //! One decision on the host: push an observation, forward pass, argmax. f32 and int8. Then the
-//! layer kernels alone on a 128 x 128 layer, each instruction set this machine runs (the AVX-512
-//! kernels are picked at run time, so the decisions above use them where the CPU has them).
+//! layer kernels alone, each instruction set this machine runs (the AVX-512 kernels are picked at
+//! run time, so the decisions above use them where the CPU has them), on a layer of 128 inputs
+//! and 512 outputs: hidden-layer rows, and in f32 256 KB of weights streaming from L2 as a whole
+//! decision's 268 KB do.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -32,19 +34,20 @@ fn decision(c: &mut Criterion) {
 fn layer_kernels(c: &mut Criterion) {
     use policy_core::f32_kernel::{self, x86 as f32_x86};
     use policy_core::int8_kernel::{self, x86 as int8_x86};
-    const WIDTH: usize = 128;
+    const D_IN: usize = 128;
+    const D_OUT: usize = 512;
     let mut rng = Rng::new(3);
-    let weights_f32: Vec<u8> = (0..WIDTH * WIDTH).flat_map(|_| rng.uniform().to_le_bytes()).collect();
-    let x_f32: Vec<f32> = (0..WIDTH).map(|_| rng.uniform()).collect();
-    let weights_int8: Vec<u8> = (0..WIDTH * WIDTH).map(|_| rng.next_u64() as u8).collect();
-    let x_int8: Vec<i16> = (0..WIDTH).map(|_| (rng.next_u64() % 32768) as i16).collect();
-    let (mut out_f32, mut out_int8) = (vec![0.0f32; WIDTH], vec![0i32; WIDTH]);
+    let weights_f32: Vec<u8> = (0..D_IN * D_OUT).flat_map(|_| rng.uniform().to_le_bytes()).collect();
+    let x_f32: Vec<f32> = (0..D_IN).map(|_| rng.uniform()).collect();
+    let weights_int8: Vec<u8> = (0..D_IN * D_OUT).map(|_| rng.next_u64() as u8).collect();
+    let x_int8: Vec<i16> = (0..D_IN).map(|_| (rng.next_u64() % 32768) as i16).collect();
+    let (mut out_f32, mut out_int8) = (vec![0.0f32; D_OUT], vec![0i32; D_OUT]);
     let avx512 = f32_x86::has_avx512();
-    let mut group = c.benchmark_group("layer_128x128");
+    let mut group = c.benchmark_group("layer_128_to_512");
     group.bench_function("f32_portable", |b| {
         b.iter(|| {
             for (j, y) in out_f32.iter_mut().enumerate() {
-                *y = f32_kernel::dot_portable(black_box(&weights_f32[4 * j * WIDTH..4 * (j + 1) * WIDTH]), &x_f32);
+                *y = f32_kernel::dot_portable(black_box(&weights_f32[4 * j * D_IN..4 * (j + 1) * D_IN]), &x_f32);
             }
         })
     });
