@@ -236,14 +236,13 @@ impl CanLink {
     fn pump_real_drives(&mut self, now: Instant) -> Result<(), LinkError> {
         while let Some(received) = self.bridge_bus.recv(Duration::ZERO)? {
             self.counts.read_by_bridge += 1;
-            if let Received::Data(frame) = &received {
-                if let Ok(Some(feedback)) = self.feedback_decoder.receive(frame) {
-                    if let Some(rad_s) = feedback.sprocket_rad_s {
-                        match feedback.side {
-                            can_bridge::Side::Right => self.measured.right_rad_s = rad_s,
-                            can_bridge::Side::Left => self.measured.left_rad_s = rad_s,
-                        }
-                    }
+            if let Received::Data(frame) = &received
+                && let Ok(Some(feedback)) = self.feedback_decoder.receive(frame)
+                && let Some(rad_s) = feedback.sprocket_rad_s
+            {
+                match feedback.side {
+                    can_bridge::Side::Right => self.measured.right_rad_s = rad_s,
+                    can_bridge::Side::Left => self.measured.left_rad_s = rad_s,
                 }
             }
             self.bridge.receive(&received, now, &mut self.events);

@@ -452,20 +452,21 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
                 return TrackCommand::STOP;
             }
             let now = clock.at(time_s, physics_dt_s);
-            if args.mode == Mode::Realtime && outstanding > 0 {
-                if let Some(decision) = runner.try_take() {
-                    outstanding -= 1;
-                    policy_ms.push(decision.latency.as_secs_f64() * 1e3);
-                    match decision.action {
-                        Ok(action) => {
-                            last_command_s = time_s;
-                            fidelity.commands += 1;
-                            if let Err(e) = link.command(action.track_command(), now) {
-                                failure = Some(e.into());
-                            }
+            if args.mode == Mode::Realtime
+                && outstanding > 0
+                && let Some(decision) = runner.try_take()
+            {
+                outstanding -= 1;
+                policy_ms.push(decision.latency.as_secs_f64() * 1e3);
+                match decision.action {
+                    Ok(action) => {
+                        last_command_s = time_s;
+                        fidelity.commands += 1;
+                        if let Err(e) = link.command(action.track_command(), now) {
+                            failure = Some(e.into());
                         }
-                        Err(e) => failure = Some(HilError::RunnerFailed(e)),
                     }
+                    Err(e) => failure = Some(HilError::RunnerFailed(e)),
                 }
             }
             let setpoint = match link.advance(now, drive_command(drive)) {
@@ -541,7 +542,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
         frames,
         command_fidelity: fidelity,
         stop,
-        realtime: (args.mode == Mode::Realtime).then(|| RealtimeStats { overruns: clock.overruns, ..realtime }),
+        realtime: (args.mode == Mode::Realtime).then_some(RealtimeStats { overruns: clock.overruns, ..realtime }),
         wall_s: wall_start.elapsed().as_secs_f64(),
     })
 }

@@ -3,7 +3,7 @@
 //! going while it thinks (real time).
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc::{self, Receiver, Sender, TryRecvError};
+use std::sync::mpsc::{self, Receiver, Sender};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -49,14 +49,14 @@ pub enum RunnerError {
 }
 
 pub enum PolicyRunner {
-    Host(TrainedController<'static>),
-    /// Boxed: the QEMU child and its socket are much larger than the host policy's handle.
-    Firmware(Box<QemuLink>),
+    /// Boxed: the policy with its state stack (about 1.3 KB) is much larger than a QEMU link.
+    Host(Box<TrainedController<'static>>),
+    Firmware(QemuLink),
 }
 
 impl PolicyRunner {
     pub fn host(policy: &PolicyFile) -> Self {
-        PolicyRunner::Host(policy.controller())
+        PolicyRunner::Host(Box::new(policy.controller()))
     }
 
     /// Starts the board's link image for the policy's precision (`image` overrides where it is
@@ -82,7 +82,7 @@ impl PolicyRunner {
                 precision: precision_name,
             });
         }
-        let mut link = Box::new(QemuLink::start(&image)?);
+        let mut link = QemuLink::start(&image)?;
         link.client.handshake(HANDSHAKE_ATTEMPTS)?;
         link.client.set_reply_timeout(FIRMWARE_REPLY_TIMEOUT);
         Ok(PolicyRunner::Firmware(link))
@@ -157,10 +157,7 @@ impl RunnerThread {
 
     /// The next decision if one has arrived (real time).
     pub fn try_take(&self) -> Option<Decision> {
-        match self.replies.try_recv() {
-            Ok(decision) => Some(decision),
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => None,
-        }
+        self.replies.try_recv().ok()
     }
 
     /// Stops the runner mid-episode: no further decisions, the runner (and QEMU) dropped.
