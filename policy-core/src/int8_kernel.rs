@@ -8,6 +8,9 @@
 //! the pairs (x0, x2), (x1, x3) of every group of four. Three output rows are computed per pass
 //! to share each activation load. Integer sums are exact, so both kernels give identical bits
 //! (the self-test checks that on the target).
+//!
+//! `matvec_widened` takes the same weights widened to i16 (`Network::attach_widened`): then
+//! SMLAD multiplies them as stored, no SXTB16 and no reordering, for twice the weights' memory.
 
 /// Portable kernel: any target, any shape.
 pub fn matvec_portable(weights: &[u8], x: &[i16], acc: &mut [i32]) {
