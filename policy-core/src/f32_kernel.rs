@@ -130,14 +130,14 @@ pub mod x86 {
     /// hold with room to spare; the fastest measured), then single rows. `$prepare(weights, x)`
     /// makes what `$lanes` needs besides the rows and `x`.
     macro_rules! layer_kernel {
-        ($(#[$doc:meta])* $name:ident, $feature:literal, $rows:literal, $lanes:ident, $prepare:path) => {
+        ($(#[$doc:meta])* $vis:vis $name:ident, $feature:literal, $rows:literal, $lanes:ident, $prepare:path) => {
             $(#[$doc])*
             /// Panics unless `weights` holds `out.len()` rows of `x.len()` f32.
             ///
             /// # Safety
             #[doc = concat!("Only on a CPU with ", $feature, ".")]
             #[target_feature(enable = $feature)]
-            pub fn $name(weights: &[u8], x: &[f32], out: &mut [f32]) {
+            $vis fn $name(weights: &[u8], x: &[f32], out: &mut [f32]) {
                 let d_in = x.len();
                 assert!(weights.len() == 4 * d_in * out.len(), "matvec: weights are not out.len() rows of x.len() f32");
                 if d_in == 0 {
@@ -163,7 +163,7 @@ pub mod x86 {
 
     layer_kernel!(
         /// AVX2 (x86-64-v3).
-        matvec_avx2,
+        pub matvec_avx2,
         "avx2",
         3,
         lanes_avx2,
@@ -192,7 +192,8 @@ pub mod x86 {
         nothing
     );
     layer_kernel!(
-        /// Rows whose starts are 4-byte aligned, with a multiple of `LANES` inputs.
+        /// Only for rows whose starts are 4-byte aligned, with a multiple of `LANES` inputs (up to
+        /// `MAX_WIDTH`): the aligned loads fault on any other.
         matvec_avx512_lines,
         "avx512f",
         4,
