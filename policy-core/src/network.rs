@@ -233,7 +233,7 @@ impl<'a> Network<'a> {
         let mut rest = blob;
         for (l, layer) in self.hidden_layers().iter().enumerate() {
             let (part, next) = rest.split_at((2 * layer.d_in * layer.d_out).next_multiple_of(4));
-            let values = part.chunks_exact(2).map(|b| i16::from_le_bytes([b[0], b[1]]));
+            let values = part.as_chunks::<2>().0.iter().map(|&b| i16::from_le_bytes(b));
             let padding_is_zero = part[2 * layer.weights.len()..].iter().all(|&b| b == 0);
             if let Some(index) = values.zip(layer.weights).position(|(v, &w)| v != w as i8 as i16) {
                 return Err(WidenedError::Mismatch { layer: l, index });
