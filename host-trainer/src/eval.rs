@@ -221,9 +221,10 @@ pub fn run(args: &EvalArgs) -> Result<(), EvalError> {
         }
     };
     let report = EvalReport::from_outcomes(&Segment::ALL, &outcomes);
-    print!("{}", report.table());
+    // The file first: `eval ... | head` may end the process at the first print.
     if let Some(path) = &args.json {
         write_json(path, &report).map_err(|source| EvalError::Write { path: path.display().to_string(), source })?;
     }
+    print!("{}", report.table());
     Ok(())
 }
