@@ -47,11 +47,13 @@ fn shipped_policy_figures() {
     let n = EPISODES_PER_SEGMENT as f64;
     let rate = |k: u32| k as f64 / n;
     let pairs = || f32_report.segments.iter().zip(&int8_report.segments);
+    // In whole episodes: 0.96 - 0.94 in f64 is a hair above 0.02.
+    let within_2_points = |a: u32, b: u32| a.abs_diff(b) as f64 <= 0.02 * n;
     // The acceptance figures, each recorded as met or not.
     let acceptance = serde_json::json!({
         "f32_reached_at_least_90_percent_every_segment": f32_report.segments.iter().all(|s| rate(s.reached) >= 0.90),
         "f32_went_over_at_least_80_percent_every_segment": f32_report.segments.iter().all(|s| rate(s.went_over) >= 0.80),
-        "int8_within_2_points_of_f32_every_segment": pairs().all(|(f, q)| (rate(f.reached) - rate(q.reached)).abs() <= 0.02 && (rate(f.went_over) - rate(q.went_over)).abs() <= 0.02),
+        "int8_within_2_points_of_f32_every_segment": pairs().all(|(f, q)| within_2_points(f.reached, q.reached) && within_2_points(f.went_over, q.went_over)),
         "int8_action_agreement_at_least_99_percent": agreement >= 0.99,
     });
     let report = serde_json::json!({
@@ -77,8 +79,7 @@ fn shipped_policy_figures() {
     // it is recorded above, not asserted, so CI tracks it without failing on a known shortfall.
     assert!(agreement >= 0.99, "int8 and f32 pick the same action on {:.2}% of {compared} visited states (< 99%)", agreement * 100.0);
     for (f, q) in pairs() {
-        let gap = (rate(f.reached) - rate(q.reached)).abs();
-        assert!(gap <= 0.02, "{}: int8 reached the goal {:.0} points away from f32", f.segment, gap * 100.0);
+        assert!(within_2_points(f.reached, q.reached), "{}: int8 reached the goal in {} of {n} starts, f32 in {}", f.segment, q.reached, f.reached);
     }
     for f in &f32_report.segments {
         assert!(rate(f.reached) >= 0.90, "{}: f32 reached the goal in {:.0}% (< 90%)", f.segment, rate(f.reached) * 100.0);
