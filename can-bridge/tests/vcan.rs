@@ -464,7 +464,7 @@ fn bus_going_down_ends_the_bridge_with_a_clear_error_after_backoff() {
     let exit_after = down_at.elapsed();
     assert!(ip("up").success());
     let stderr = bridge.stderr();
-    assert_eq!(status.code(), Some(3), "{stderr}");
+    assert_eq!(status.code(), Some(3), "{status:?} after {exit_after:?}; stderr:\n{stderr}");
     assert!(stderr.contains("interface is down (ENETDOWN)") && stderr.contains("gave up after 8 attempts"), "{stderr}");
     let policy = can_bridge::bus::RetryPolicy::default();
     // Not a busy spin: it waited out the backoff before giving up.
