@@ -141,13 +141,19 @@ impl CanBus {
         self.send_with(frame, |_| {})
     }
 
-    /// The next frame, or `None` if none arrived within `timeout`.
+    /// The next frame, or `None` if none arrived within `timeout` (or the interface is down).
     pub fn recv(&self, timeout: Duration) -> Result<Option<Received>, BusError> {
         match self.socket.read_frame_timeout(timeout) {
             Ok(CanFrame::Data(frame)) => Ok(Some(Received::Data(RawFrame::with_id(frame.id(), frame.data())))),
             Ok(other) => Ok(Some(Received::Unsupported { id: RawFrame::with_id(other.id(), &[]).raw_id() })),
             Err(error) if matches!(error.kind(), io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock) => Ok(None),
             Err(error) if error.kind() == io::ErrorKind::Interrupted => Ok(None),
+            // A down interface is the send path's to judge (bounded retries, then a clear error):
+            // the reader waits out the timeout rather than ending the bridge first.
+            Err(error) if transient_cause(&error).is_some() => {
+                std::thread::sleep(timeout);
+                Ok(None)
+            }
             Err(source) => Err(BusError::Io { interface: self.interface.clone(), source }),
         }
     }
