@@ -457,15 +457,13 @@ mod tests {
         kernels
     }
 
-    /// xorshift values spread over many binades (so the summation order shows in the bits), with
-    /// some zeros of both signs.
+    /// Values spread over many binades (so the summation order shows in the bits), with some
+    /// zeros of both signs.
     fn values(seed: u64, n: usize) -> Vec<f32> {
-        let mut s = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut rng = crate::stand_in::Rng::new(seed);
         (0..n)
             .map(|_| {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
+                let s = rng.next_u64();
                 match s % 16 {
                     0 => 0.0,
                     1 => -0.0,

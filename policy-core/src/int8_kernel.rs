@@ -531,16 +531,11 @@ mod tests {
 
     use super::*;
 
-    /// xorshift: deterministic test data without a dependency.
     fn data(seed: u64, n: usize) -> impl Iterator<Item = u64> {
-        let mut s = seed | 1;
-        (0..n).map(move |_| {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        })
+        let mut rng = crate::stand_in::Rng::new(seed);
+        (0..n).map(move |_| rng.next_u64())
     }
+
 
     type Kernel = fn(&[u8], &[i16], &mut [i32]);
 

@@ -19,7 +19,6 @@ pub mod network;
 pub mod observation;
 pub mod policy;
 pub mod stack;
-#[cfg(feature = "alloc")]
 pub mod stand_in;
 pub mod weights;
 

@@ -461,16 +461,11 @@ mod tests {
         assert_eq!(argmax(&[f32::NAN; N_ACTIONS]), Action::Stop);
     }
 
-    /// xorshift64: test data without a dependency.
     fn values(seed: u64) -> impl Iterator<Item = u64> {
-        let mut s = seed | 1;
-        core::iter::repeat_with(move || {
-            s ^= s << 13;
-            s ^= s >> 7;
-            s ^= s << 17;
-            s
-        })
+        let mut rng = crate::stand_in::Rng::new(seed);
+        core::iter::repeat_with(move || rng.next_u64())
     }
+
 
     #[test]
     fn requantise_relu_equals_requantise_then_clamp() {

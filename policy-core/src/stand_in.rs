@@ -1,10 +1,14 @@
-//! Deterministic stand-in networks and inputs: for tests, benchmarks and firmware images before a
-//! policy is trained. The same seed gives the same bytes on every machine.
+//! Deterministic test data: the random numbers every test and benchmark draws from, and (feature
+//! `alloc`) stand-in networks and inputs for tests, benchmarks and firmware images before a policy
+//! is trained. The same seed gives the same bytes on every machine.
 
+#[cfg(feature = "alloc")]
 use alloc::vec::Vec;
 
 use crate::action::N_ACTIONS;
+#[cfg(feature = "alloc")]
 use crate::encode::{DenseLayer, FloatNetwork};
+#[cfg(feature = "alloc")]
 use crate::observation::OBS_LEN;
 use crate::stack::INPUT_LEN;
 
@@ -38,6 +42,7 @@ impl Rng {
     }
 }
 
+#[cfg(feature = "alloc")]
 impl FloatNetwork {
     /// He-uniform layers (what burn and PyTorch initialise ReLU networks with), small biases and a
     /// non-trivial input normalisation: a network with a trained one's size and value ranges.
