@@ -179,7 +179,8 @@ impl FloatNetwork {
 
     /// The same argmax with the output layer's mean over actions removed: every output minus
     /// their average is a shift common to all actions, so the greedy action is unchanged, and
-    /// the remaining weights span only the differences between actions, which int8 then resolves.
+    /// the remaining weights span only the differences between actions, which the output layer's
+    /// integer weights then resolve with their whole range.
     fn with_centred_output(&self) -> Self {
         let mut centred = self.clone();
         if let Some(last) = centred.layers.last_mut() {

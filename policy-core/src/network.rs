@@ -390,8 +390,8 @@ fn check_f32_blob(blob: &[u8], count: usize, layer: Option<usize>, field: Field)
 }
 
 /// The output layer's product: 16-bit weights (little-endian bytes) times 16-bit activations,
-/// summed in i64 (2^15 x 2^15 x MAX_WIDTH cannot overflow it). 1,152 of the 66,944 MACs: the
-/// plain loop is fast enough everywhere.
+/// summed in i64 (2^15 x 2^15 x MAX_WIDTH cannot overflow it). 1,152 of the 66,944 MACs:
+/// SMLALD on DSP cores, a plain loop elsewhere.
 fn dot_i16(row: &[u8], x: &[i16]) -> i64 {
     #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
     if let Some(sum) = crate::int8_kernel::dsp::dot_i16(row, x) {
