@@ -5,12 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 scripts/need apt qemu-system-arm
-# Without rustup's Cortex-M targets (no internet for rustup here), Debian's rustc-web builds core
-# from its library source (scripts/thumb-cargo picks the route).
-if ! rustup target list --installed 2>/dev/null | grep -qx thumbv6m-none-eabi ||
-    ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
-    scripts/need apt rustc-web rust-web-src
-fi
+# Without rustup's Cortex-M targets (no internet for rustup here), scripts/thumb-cargo installs
+# Debian's rustc-web to build core from its library source.
 firmware/build.sh all
 cargo test --release -p firmware-host -- --test-threads 2
 cat target/reports/firmware.json

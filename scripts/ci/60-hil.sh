@@ -8,9 +8,6 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 repo=$PWD
 scripts/need apt qemu-system-x86 qemu-system-arm busybox-static cpio iproute2 file
-if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
-    scripts/need apt rustc-web rust-web-src
-fi
 # The firmware runner needs link images embedding the weights the tests use (the shipped policy,
 # else the generated test network): cargo rebuilds them only if the weights changed.
 firmware/build.sh stm32f405 int8
