@@ -124,7 +124,7 @@ fn search_over_or_around() {
 }
 
 /// Reach rates of a script (PROBE_SCRIPT, default forward-only) over PROBE_N seeded starts per
-/// segment, with PROBE_SCENARIO or the default scenario.
+/// segment (PROBE_SEGMENTS, e.g. "D3", or all), with PROBE_SCENARIO or the default scenario.
 #[test]
 #[ignore = "tuning statistics, prints only"]
 fn segment_rates() {
@@ -136,7 +136,8 @@ fn segment_rates() {
         Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
         Err(_) => Scenario::default(),
     };
-    for segment in Segment::ALL {
+    let only = std::env::var("PROBE_SEGMENTS").unwrap_or_default();
+    for segment in Segment::ALL.into_iter().filter(|s| only.is_empty() || only.split(',').any(|o| o == s.to_string())) {
         let results: Vec<(bool, bool)> = (0..n)
             .into_par_iter()
             .map(|seed| {
@@ -155,5 +156,74 @@ fn segment_rates() {
         let goals = results.iter().filter(|r| r.0).count();
         let over = results.iter().filter(|r| r.0 && r.1).count();
         println!("{segment} {script}: goal {goals}/{n}, goal and over {over}/{n}");
+    }
+}
+
+/// For PROBE_SCENARIO (or the default): forward-only's goal rate over PROBE_N seeded D3 starts,
+/// and which two-phase scripts (turn action x n1, drive action x n2, then forward) reach the goal
+/// going over from PROBE_PS (comma-separated p values, default 0 and 0.006).
+#[test]
+#[ignore = "tuning search, prints only"]
+fn climb_search() {
+    use host_trainer::env::Segment;
+    use rayon::prelude::*;
+    let scenario = match std::env::var("PROBE_SCENARIO") {
+        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
+        Err(_) => Scenario::default(),
+    };
+    let n: u64 = std::env::var("PROBE_N").ok().and_then(|s| s.parse().ok()).unwrap_or(40);
+    let ps: Vec<f32> =
+        std::env::var("PROBE_PS").unwrap_or_else(|_| "0,0.006".into()).split(',').map(|v| v.trim().parse().expect("number")).collect();
+    let run = |script: &str, start: Start| -> (bool, bool, u32) {
+        let mut env = Env::new(scenario.clone()).expect("scenario");
+        let mut c = OpenLoop::parse(script).unwrap();
+        let mut obs = env.reset(0, start);
+        loop {
+            let r = env.step(c.act(&obs));
+            obs = r.observation;
+            if r.done {
+                return (r.info.reached_goal(), r.info.went_over, r.info.step);
+            }
+        }
+    };
+    let forward: Vec<(bool, bool, u32)> = (0..n)
+        .into_par_iter()
+        .map(|seed| {
+            let mut env = Env::new(scenario.clone()).expect("scenario");
+            env.reset(seed, Start::Segment(Segment::D3));
+            loop {
+                let r = env.step(policy_core::Action::Forward);
+                if r.done {
+                    return (r.info.reached_goal(), r.info.went_over, r.info.step);
+                }
+            }
+        })
+        .collect();
+    let goals = forward.iter().filter(|r| r.0).count();
+    println!("forward D3: goal {goals}/{n}, steps of the successes {:?}", forward.iter().filter(|r| r.0).map(|r| r.2).collect::<Vec<_>>());
+    let mut scripts = Vec::new();
+    for turn in [3, 4, 5, 6, 7, 8] {
+        for n1 in [4, 8, 12, 16, 24] {
+            for drive in [0, 4, 5, 7, 8] {
+                for n2 in [0, 10, 20, 40, 80] {
+                    if (drive == 0) != (n2 == 0) {
+                        continue;
+                    }
+                    scripts.push(if n2 == 0 { format!("{turn}x{n1},0x200") } else { format!("{turn}x{n1},{drive}x{n2},0x200") });
+                }
+            }
+        }
+    }
+    let wins: Vec<String> = scripts
+        .par_iter()
+        .filter_map(|sc| {
+            let results: Vec<(bool, bool, u32)> = ps.iter().map(|&p| run(sc, Start::EntryP(p))).collect();
+            let over = results.iter().filter(|r| r.0 && r.1).count();
+            (over > 0).then(|| format!("{sc} over at {over}/{} p, steps {:?}", ps.len(), results.iter().map(|r| r.2).collect::<Vec<_>>()))
+        })
+        .collect();
+    println!("scripts going over: {} of {}", wins.len(), scripts.len());
+    for w in wins {
+        println!("  {w}");
     }
 }
