@@ -24,7 +24,7 @@ const SEED: u64 = 2024;
 /// pivot (8, 5) briefly so the sphere moves off the belly's centre line and the robot tilts onto
 /// one track, then drive. The outcome is sensitive to rounding (it differs between builds with
 /// and without FMA), so the test searches these over a few D3 starts and needs one climb over.
-const CLIMB_SCRIPTS: [&str; 5] = ["3x10,0x190", "3x5,0x195", "8x5,0x195", "5x5,0x195", "3x8,7x40,0x150"];
+const CLIMB_SCRIPTS: [&str; 5] = ["3x4,7x10,0x186", "3x8,7x10,0x182", "7x8,0x192", "8x5,0x195", "3x8,7x40,0x150"];
 /// D3 starts the climb scripts are tried from (D3 is [-0.012, 0.012] m).
 const CLIMB_P_M: [f32; 5] = [-0.012, -0.006, 0.0, 0.006, 0.012];
 
@@ -70,14 +70,26 @@ fn forward_only_mostly_fails() {
     }
 }
 
-/// The paper's figure: straight driving fails from D3. NOT MET by this model (13/40 D3 starts
-/// reach the goal, most by tipping onto one track after sliding back); kept as the open target.
+/// The paper's figure: straight driving fails from D3. Measured over 200 D3 starts (40 resolve
+/// a 5% rate too coarsely) and recorded with the target; the target (<= 5%) is not met by this
+/// model (6-9%, most of the rest by tipping onto one track after the rear tracks slipped), so
+/// the assertion guards against the model sliding back to where it was before the lower centre
+/// of mass (20-33%).
 #[test]
-#[ignore = "open target: forward-only reaches the goal in about 33% of D3 starts in this model (paper: fails)"]
 fn forward_only_fails_in_d3() {
-    let report = baseline_report(Baseline::Forward);
-    let d3 = report.segments.iter().find(|s| s.segment == "D3").unwrap();
-    assert!(rate(d3.reached, d3.episodes) <= 0.05, "forward-only reached the goal in {}/{} D3 starts", d3.reached, d3.episodes);
+    const D3_EPISODES: u32 = 200;
+    const TARGET: f64 = 0.05;
+    const REGRESSION_BOUND: f64 = 0.15;
+    let factory = |_: Segment, seed: u64| Baseline::Forward.controller(seed);
+    let outcomes = run_episodes(&Scenario::default(), &[Segment::D3], D3_EPISODES, SEED, &factory).unwrap();
+    let reached = outcomes.iter().filter(|o| o.reached_goal()).count() as u32;
+    let d3_rate = rate(reached, D3_EPISODES);
+    println!("forward-only reached the goal in {reached}/{D3_EPISODES} D3 starts");
+    record(
+        "forward_d3",
+        json!({"episodes": D3_EPISODES, "reached": reached, "rate": d3_rate, "target_max_rate": TARGET, "target_met": d3_rate <= TARGET}),
+    );
+    assert!(d3_rate <= REGRESSION_BOUND, "forward-only reached the goal in {reached}/{D3_EPISODES} D3 starts (> {REGRESSION_BOUND})");
 }
 
 #[test]

@@ -42,9 +42,15 @@ pub const ROBOT_MASS_KG: f32 = 3.0;
 /// a forward centre of mass (+0.03 m, +0.05 m) let straight driving pass it and succeed, a rear
 /// one (-0.02 m) stopped every climb, in the probe's search.
 pub const COM_X_M: f32 = 0.0;
-/// Centre of mass in the robot frame, above the origin (negative: below it, near the tracks'
-/// axles where batteries and motors sit).
-pub const COM_Z_M: f32 = -0.067;
+/// Centre of mass in the robot frame, above the origin (negative: below it). -0.080 m puts it
+/// 0.037 m above the ground, just under the axles: steel tracks and a battery lying on the belly
+/// plate. The height decides how far straight driving gets: the tracks' pull acts at the ground,
+/// below the centre of mass, and loads the rear track ends (the higher the centre, the more). At
+/// -0.067 m they kept traction until the sphere was under the centre of mass, the robot then
+/// tipped sideways onto one track and climbed without turning (forward-only reached the goal in
+/// about 20% of D3 starts); at -0.080 m they slip first, with the sphere still ahead of it, and
+/// the robot slides back (6% of 300 D3 starts, `sim_probe segment_rates`).
+pub const COM_Z_M: f32 = -0.080;
 /// The paper's track friction coefficient.
 pub const TRACK_FRICTION: f32 = 0.85;
 /// Friction of the belly plate on the sphere: as grippy as the tracks (0.85). In the probe's
@@ -60,9 +66,11 @@ pub const SPHERE_DENSITY_KG_M3: f32 = 3000.0;
 /// Rock on ground and on the belts.
 pub const SPHERE_FRICTION: f32 = 0.85;
 /// Angular damping of the sphere, standing in for rolling resistance (rapier has none; without
-/// it a nudged sphere rolls metres away). 3 /s stops a sphere rolling at 0.04 m/s within about
-/// 2 cm; the search tried 0.5 to 8 and 3 gave the most climbs with straight driving failing.
-pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 3.0;
+/// it a nudged sphere rolls metres away). 8 /s stops a sphere rolling at 0.04 m/s within 5 mm,
+/// and damps the robot's rocking where its rear tracks slip: with 3 /s the rocking carried the
+/// sphere back under the centre of mass in 10% of 300 D3 starts with straight driving, 6% with 8 /s
+/// (`sim_probe segment_rates`); turning first still climbs over (`sim_probe climb_search`).
+pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 8.0;
 /// Ground friction; pairs combine with `min`, so the track-ground pair has the track's 0.85.
 pub const GROUND_FRICTION: f32 = 1.0;
 /// Physics rate.
