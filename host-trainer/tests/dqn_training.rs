@@ -78,3 +78,17 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     let _ = std::fs::remove_dir_all(straight_dir);
     let _ = std::fs::remove_dir_all(resumed_dir);
 }
+
+/// Best-network selection over two segments: the exported network is one of the evaluated
+/// ones, and its score is a worst-segment rate (a multiple of 1 / starts per segment).
+#[test]
+fn selection_exports_an_evaluated_network_scored_by_its_worst_segment() {
+    let dir = scratch_dir("select");
+    let config = DqnConfig { select_every_episodes: 2, select_starts_per_segment: 2, ..small_config(6) };
+    let spec = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(config, dir.clone(), false) };
+    let outcome = Trainer::new(spec).unwrap().run(None).unwrap();
+    let (episode, score) = outcome.selected.expect("selection ran");
+    assert!([2, 4, 6].contains(&episode), "selected episode {episode} is not a selection point");
+    assert!([0.0, 0.5, 1.0].contains(&score), "score {score} is not a per-segment rate of 2 starts");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -61,8 +61,12 @@ impl RngState {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BestNetwork {
     pub episode: u64,
-    /// Fraction of selection starts that reached the goal by going over the sphere.
+    /// The worst segment's fraction of selection starts that reached the goal by going over the
+    /// sphere: the targets hold in every segment, so a network strong on average but weak in one
+    /// segment should lose.
     pub score: f32,
+    /// The same fraction over all segments: breaks ties of `score`.
+    pub overall: f32,
     pub weights: Vec<u8>,
 }
 
@@ -403,23 +407,31 @@ impl Trainer {
         let network = Network::from_bytes(&weights).map_err(TrainError::Export)?;
         let mut controller = TrainedController::new(network).map_err(TrainError::Export)?;
         let c = &self.spec.config;
-        let (mut successes, mut total) = (0u32, 0u32);
+        let starts = c.select_starts_per_segment.max(1);
+        let mut rates = Vec::with_capacity(self.spec.segments.len());
         for (s, &segment) in self.spec.segments.iter().enumerate() {
-            for k in 0..c.select_starts_per_segment {
+            let mut successes = 0u32;
+            for k in 0..starts {
                 let seed = derived_seed(c.seed, SELECT_SEED_SALT, (s as u64) << 32 | k as u64);
                 let outcome = run_episode(&mut self.env, &mut controller, segment, seed, Start::Segment(segment));
                 successes += u32::from(outcome.reached_goal() && outcome.went_over);
-                total += 1;
             }
+            rates.push(successes as f32 / starts as f32);
         }
-        let score = successes as f32 / total.max(1) as f32;
+        let score = rates.iter().copied().fold(1.0, f32::min);
+        let overall = rates.iter().sum::<f32>() / rates.len().max(1) as f32;
         drop(controller);
-        if self.run.best.as_ref().is_none_or(|b| score >= b.score) {
-            self.run.best = Some(BestNetwork { episode: self.run.episode, score, weights });
+        if self.run.best.as_ref().is_none_or(|b| (score, overall) >= (b.score, b.overall)) {
+            self.run.best = Some(BestNetwork { episode: self.run.episode, score, overall, weights });
         }
         if let Some(bar) = &self.progress {
             let best = self.run.best.as_ref().map_or(0.0, |b| b.score * 100.0);
-            let line = format!("episode {}: greedy selection score {:.1}% (best {best:.1}%)", self.run.episode, score * 100.0);
+            let line = format!(
+                "episode {}: greedy selection, worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
+                self.run.episode,
+                score * 100.0,
+                overall * 100.0
+            );
             if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
         }
         Ok(())
