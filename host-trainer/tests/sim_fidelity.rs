@@ -48,10 +48,10 @@ fn record(key: &str, value: Value) {
     std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap() + "\n").unwrap();
 }
 
-fn baseline_report(baseline: Baseline) -> EvalReport {
+fn baseline_report(baseline: Baseline, segments: &[Segment], episodes_per_segment: u32) -> EvalReport {
     let factory = move |_: Segment, seed: u64| baseline.controller(seed);
-    let outcomes = run_episodes(&Scenario::default(), &Segment::ALL, EPISODES_PER_SEGMENT, SEED, &factory).unwrap();
-    EvalReport::from_outcomes(&Segment::ALL, &outcomes)
+    let outcomes = run_episodes(&Scenario::default(), segments, episodes_per_segment, SEED, &factory).unwrap();
+    EvalReport::from_outcomes(segments, &outcomes)
 }
 
 fn rate(reached: u32, episodes: u32) -> f64 {
@@ -62,7 +62,7 @@ fn rate(reached: u32, episodes: u32) -> f64 {
 /// and reaches the goal in well under half of the other starts. Recorded in sim.json.
 #[test]
 fn forward_only_mostly_fails() {
-    let report = baseline_report(Baseline::Forward);
+    let report = baseline_report(Baseline::Forward, &Segment::ALL, EPISODES_PER_SEGMENT);
     println!("forward:\n{}", report.table());
     record("forward", serde_json::to_value(&report).unwrap());
     for s in &report.segments {
@@ -80,9 +80,7 @@ fn forward_only_fails_in_d3() {
     const D3_EPISODES: u32 = 200;
     const TARGET: f64 = 0.05;
     const REGRESSION_BOUND: f64 = 0.15;
-    let factory = |_: Segment, seed: u64| Baseline::Forward.controller(seed);
-    let outcomes = run_episodes(&Scenario::default(), &[Segment::D3], D3_EPISODES, SEED, &factory).unwrap();
-    let reached = outcomes.iter().filter(|o| o.reached_goal()).count() as u32;
+    let reached = baseline_report(Baseline::Forward, &[Segment::D3], D3_EPISODES).segments[0].reached;
     let d3_rate = rate(reached, D3_EPISODES);
     println!("forward-only reached the goal in {reached}/{D3_EPISODES} D3 starts");
     record(
@@ -94,7 +92,7 @@ fn forward_only_fails_in_d3() {
 
 #[test]
 fn random_rarely_reaches_the_goal() {
-    let report = baseline_report(Baseline::Random);
+    let report = baseline_report(Baseline::Random, &Segment::ALL, EPISODES_PER_SEGMENT);
     println!("random:\n{}", report.table());
     record("random", serde_json::to_value(&report).unwrap());
     for s in &report.segments {

@@ -3,9 +3,23 @@
 //! `PROBE_SCRIPT=3x20,7x150 PROBE_P=0.0 cargo test --release -p host-trainer --test sim_probe -- --ignored --nocapture`.
 
 use host_trainer::baseline::OpenLoop;
-use host_trainer::env::{Env, Start};
-use host_trainer::eval::Controller;
+use host_trainer::env::{Env, Segment, Start};
+use host_trainer::eval::{Controller, EpisodeOutcome, run_episode};
 use host_trainer::scenario::Scenario;
+
+/// PROBE_SCENARIO's scenario, else the default one.
+fn probe_scenario() -> Scenario {
+    match std::env::var("PROBE_SCENARIO") {
+        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
+        Err(_) => Scenario::default(),
+    }
+}
+
+/// One episode of an open-loop script in a fresh world (`segment` only labels the outcome).
+fn run_script(scenario: &Scenario, script: &str, segment: Segment, seed: u64, start: Start) -> EpisodeOutcome {
+    let mut env = Env::new(scenario.clone()).expect("scenario");
+    run_episode(&mut env, &mut OpenLoop::parse(script).expect("script"), segment, seed, start)
+}
 
 #[test]
 #[ignore = "tuning probe, prints only"]
@@ -13,10 +27,7 @@ fn probe_script() {
     let script = std::env::var("PROBE_SCRIPT").unwrap_or_else(|_| "0x200".into());
     let p: f32 = std::env::var("PROBE_P").ok().and_then(|s| s.parse().ok()).unwrap_or(0.0);
     let every: u32 = std::env::var("PROBE_EVERY").ok().and_then(|s| s.parse().ok()).unwrap_or(10);
-    let scenario = match std::env::var("PROBE_SCENARIO") {
-        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
-        Err(_) => Scenario::default(),
-    };
+    let scenario = probe_scenario();
     let mut env = Env::new(scenario).expect("scenario");
     let mut c = OpenLoop::parse(&script).expect("script");
     c.reset();
@@ -128,29 +139,17 @@ fn search_over_or_around() {
 #[test]
 #[ignore = "tuning statistics, prints only"]
 fn segment_rates() {
-    use host_trainer::env::Segment;
     use rayon::prelude::*;
     let script = std::env::var("PROBE_SCRIPT").unwrap_or_else(|_| "0x200".into());
     let n: u64 = std::env::var("PROBE_N").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
-    let scenario = match std::env::var("PROBE_SCENARIO") {
-        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
-        Err(_) => Scenario::default(),
-    };
+    let scenario = probe_scenario();
     let only = std::env::var("PROBE_SEGMENTS").unwrap_or_default();
     for segment in Segment::ALL.into_iter().filter(|s| only.is_empty() || only.split(',').any(|o| o == s.to_string())) {
         let results: Vec<(bool, bool)> = (0..n)
             .into_par_iter()
             .map(|seed| {
-                let mut env = Env::new(scenario.clone()).unwrap();
-                let mut c = OpenLoop::parse(&script).unwrap();
-                let mut obs = env.reset(seed, Start::Segment(segment));
-                loop {
-                    let r = env.step(c.act(&obs));
-                    obs = r.observation;
-                    if r.done {
-                        return (r.info.reached_goal(), r.info.went_over);
-                    }
-                }
+                let outcome = run_script(&scenario, &script, segment, seed, Start::Segment(segment));
+                (outcome.reached_goal(), outcome.went_over)
             })
             .collect();
         let goals = results.iter().filter(|r| r.0).count();
@@ -165,42 +164,15 @@ fn segment_rates() {
 #[test]
 #[ignore = "tuning search, prints only"]
 fn climb_search() {
-    use host_trainer::env::Segment;
     use rayon::prelude::*;
-    let scenario = match std::env::var("PROBE_SCENARIO") {
-        Ok(path) => Scenario::from_file(path.as_ref()).expect("scenario"),
-        Err(_) => Scenario::default(),
-    };
+    let scenario = probe_scenario();
     let n: u64 = std::env::var("PROBE_N").ok().and_then(|s| s.parse().ok()).unwrap_or(40);
     let ps: Vec<f32> =
         std::env::var("PROBE_PS").unwrap_or_else(|_| "0,0.006".into()).split(',').map(|v| v.trim().parse().expect("number")).collect();
-    let run = |script: &str, start: Start| -> (bool, bool, u32) {
-        let mut env = Env::new(scenario.clone()).expect("scenario");
-        let mut c = OpenLoop::parse(script).unwrap();
-        let mut obs = env.reset(0, start);
-        loop {
-            let r = env.step(c.act(&obs));
-            obs = r.observation;
-            if r.done {
-                return (r.info.reached_goal(), r.info.went_over, r.info.step);
-            }
-        }
-    };
-    let forward: Vec<(bool, bool, u32)> = (0..n)
-        .into_par_iter()
-        .map(|seed| {
-            let mut env = Env::new(scenario.clone()).expect("scenario");
-            env.reset(seed, Start::Segment(Segment::D3));
-            loop {
-                let r = env.step(policy_core::Action::Forward);
-                if r.done {
-                    return (r.info.reached_goal(), r.info.went_over, r.info.step);
-                }
-            }
-        })
-        .collect();
-    let goals = forward.iter().filter(|r| r.0).count();
-    println!("forward D3: goal {goals}/{n}, steps of the successes {:?}", forward.iter().filter(|r| r.0).map(|r| r.2).collect::<Vec<_>>());
+    let forward: Vec<EpisodeOutcome> =
+        (0..n).into_par_iter().map(|seed| run_script(&scenario, "0x200", Segment::D3, seed, Start::Segment(Segment::D3))).collect();
+    let successes: Vec<u32> = forward.iter().filter(|o| o.reached_goal()).map(|o| o.steps).collect();
+    println!("forward D3: goal {}/{n}, steps of the successes {successes:?}", successes.len());
     let mut scripts = Vec::new();
     for turn in [3, 4, 5, 6, 7, 8] {
         for n1 in [4, 8, 12, 16, 24] {
@@ -217,9 +189,9 @@ fn climb_search() {
     let wins: Vec<String> = scripts
         .par_iter()
         .filter_map(|sc| {
-            let results: Vec<(bool, bool, u32)> = ps.iter().map(|&p| run(sc, Start::EntryP(p))).collect();
-            let over = results.iter().filter(|r| r.0 && r.1).count();
-            (over > 0).then(|| format!("{sc} over at {over}/{} p, steps {:?}", ps.len(), results.iter().map(|r| r.2).collect::<Vec<_>>()))
+            let results: Vec<EpisodeOutcome> = ps.iter().map(|&p| run_script(&scenario, sc, Segment::D3, 0, Start::EntryP(p))).collect();
+            let over = results.iter().filter(|o| o.reached_goal() && o.went_over).count();
+            (over > 0).then(|| format!("{sc} over at {over}/{} p, steps {:?}", ps.len(), results.iter().map(|o| o.steps).collect::<Vec<_>>()))
         })
         .collect();
     println!("scripts going over: {} of {}", wins.len(), scripts.len());
