@@ -1,6 +1,7 @@
 //! burn network -> policy-core file -> same Q-values; target-network sync; mirror folding.
 
-use host_trainer::dqn::normalise::{MIRRORED_FIELDS, Normaliser, mirror_stack};
+use host_trainer::dqn::normalise::Normaliser;
+use policy_core::mirror::{MIRRORED_FIELDS, mirror_stack};
 use host_trainer::dqn::replay::{Batch, ReplayBuffer, Transition};
 use host_trainer::dqn::trainer::D_IN;
 use host_trainer::dqn::{Agent, DqnConfig, mirror_network};

@@ -74,20 +74,15 @@ fn shipped_policy_figures() {
     println!("int8 action agreement {:.2}% on {compared} states; D3 median steps {d3_median:?} (paper {PAPER_D3_STEPS})", agreement * 100.0);
     println!("acceptance: {acceptance}");
 
-    // Asserted: what the shipped policy must keep doing. The targets it misses (goal
-    // >= 90% in D1, went over >= 80% in D1 and D5; see policies/README.md) are recorded above as
-    // not met; the floors below are this policy's own figures less a margin, so CI fails if a
-    // change to the simulation or the policy makes it worse.
-    const REACHED_FLOOR: f64 = 0.70;
-    const WENT_OVER_FLOOR: f64 = 0.60;
+    // Asserted: the targets, which this policy meets (see policies/README.md), so CI
+    // fails if a change to the simulation or the policy loses one of them.
     assert!(agreement >= 0.99, "int8 and f32 pick the same action on {:.2}% of {compared} visited states (< 99%)", agreement * 100.0);
     for (f, q) in pairs() {
         assert!(within_2_points(f.reached, q.reached), "{}: int8 reached the goal in {} of {n} starts, f32 in {}", f.segment, q.reached, f.reached);
+        assert!(within_2_points(f.went_over, q.went_over), "{}: int8 went over in {} of {n} starts, f32 in {}", f.segment, q.went_over, f.went_over);
     }
     for f in &f32_report.segments {
-        assert!(rate(f.reached) >= REACHED_FLOOR, "{}: f32 reached the goal in {:.0}% (< {REACHED_FLOOR})", f.segment, rate(f.reached) * 100.0);
-        assert!(rate(f.went_over) >= WENT_OVER_FLOOR, "{}: f32 went over the sphere in {:.0}% (< {WENT_OVER_FLOOR})", f.segment, rate(f.went_over) * 100.0);
+        assert!(rate(f.reached) >= 0.90, "{}: f32 reached the goal in {:.0}% (< 90%)", f.segment, rate(f.reached) * 100.0);
+        assert!(rate(f.went_over) >= 0.80, "{}: f32 went over the sphere in {:.0}% (< 80%)", f.segment, rate(f.went_over) * 100.0);
     }
-    let d3 = f32_report.segments.iter().find(|s| s.segment == "D3").unwrap();
-    assert!(rate(d3.reached) >= 0.90 && rate(d3.went_over) >= 0.80, "D3: f32 reached {:.0}%, went over {:.0}% (< 90%, 80%)", rate(d3.reached) * 100.0, rate(d3.went_over) * 100.0);
 }

@@ -8,7 +8,8 @@ use host_trainer::env::{Env, Segment, Start};
 use host_trainer::eval::{Controller, episode_seed, run_episode};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::TrainedController;
-use policy_core::Network;
+use policy_core::mirror::ENTRY_P_FIELD;
+use policy_core::{Network, OBS_LEN, Symmetry};
 
 fn scratch_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("dqn-test-{name}-{}", std::process::id()));
@@ -90,5 +91,22 @@ fn selection_exports_an_evaluated_network_scored_by_its_worst_segment() {
     let (episode, score) = outcome.selected.expect("selection ran");
     assert!([2, 4, 6].contains(&episode), "selected episode {episode} is not a selection point");
     assert!([0.0, 0.5, 1.0].contains(&score), "score {score} is not a per-segment rate of 2 starts");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_symmetric_run_learns_every_start_as_the_p_le_0_half() {
+    let dir = scratch_dir("symmetric");
+    let config = DqnConfig { symmetry: Symmetry::Mirror, ..small_config(4) };
+    // D1 (p > 0) and D5 (p < 0) alternate.
+    let spec = TrainSpec { segments: vec![Segment::D1, Segment::D5], ..spec(config, dir.clone(), false) };
+    let mut trainer = Trainer::new(spec).unwrap();
+    let outcome = trainer.run(None).unwrap();
+    assert_eq!(outcome.network.symmetry, Symmetry::Mirror, "the symmetry travels into the weights file");
+    let replay = trainer.replay();
+    // Every step is stored once (no mirrored copies), and every stored state has p <= 0.
+    assert_eq!(replay.len() as u64, outcome.env_steps);
+    let entry_p_m: Vec<f32> = replay.newest_frames(OBS_LEN).map(|frame| frame[ENTRY_P_FIELD]).collect();
+    assert!(entry_p_m.iter().all(|&p| p <= 0.0), "a stored state has p > 0");
     let _ = std::fs::remove_dir_all(dir);
 }

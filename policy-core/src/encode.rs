@@ -2,6 +2,7 @@
 
 use alloc::vec::Vec;
 
+use crate::mirror::Symmetry;
 use crate::network::Network;
 use crate::observation::OBS_LEN;
 use crate::weights::{Blob, Body, FORMAT_VERSION, LayerBody, MAGIC, MAX_LAYERS, Precision, WeightsError, encode_body};
@@ -19,6 +20,7 @@ pub struct DenseLayer {
 #[derive(Debug, Clone, PartialEq)]
 pub struct FloatNetwork {
     pub stack_len: usize,
+    pub symmetry: Symmetry,
     /// normalised input = (raw - offset) * scale, one pair per network input.
     pub input_offset: Vec<f32>,
     pub input_scale: Vec<f32>,
@@ -100,6 +102,7 @@ impl FileParts<'_> {
             magic: MAGIC,
             version: FORMAT_VERSION,
             precision: self.precision,
+            symmetry: self.network.symmetry,
             obs_len: OBS_LEN as u16,
             stack_len: narrow(self.network.stack_len),
             input_offset: Blob::new(&offset),
@@ -151,7 +154,7 @@ impl FloatNetwork {
                 .iter()
                 .map(|l| DenseLayer { d_in: l.d_in, d_out: l.d_out, weights: l.weights_f32().collect(), bias: l.bias_f32().collect() })
                 .collect();
-            FloatNetwork { stack_len: net.stack_len(), input_offset, input_scale, layers }
+            FloatNetwork { stack_len: net.stack_len(), symmetry: net.symmetry(), input_offset, input_scale, layers }
         })
     }
 
@@ -213,11 +216,13 @@ impl FloatNetwork {
         let mut max_abs = alloc::vec![0.0f64; net.layers.len()];
         let mut layer_inputs = Vec::with_capacity(calibration.len());
         for (index, input) in calibration.iter().enumerate() {
-            let input = input.as_ref();
+            let mut input = input.as_ref().to_vec();
             if input.len() != d_in || !input.iter().all(|v| v.is_finite()) {
                 return Err(QuantiseError::BadCalibrationInput { index });
             }
-            let activations = net.activations(input);
+            // A symmetric network is only ever fed the half it learned.
+            self.symmetry.canonicalise(&mut input);
+            let activations = net.activations(&input);
             for (m, layer_in) in max_abs.iter_mut().zip(&activations) {
                 *m = layer_in.iter().fold(*m, |m, v| m.max(v.abs()));
             }

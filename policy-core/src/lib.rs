@@ -15,6 +15,7 @@ pub mod f32_kernel;
 pub mod golden;
 pub mod int8_kernel;
 pub mod link;
+pub mod mirror;
 pub mod network;
 pub mod observation;
 pub mod policy;
@@ -26,6 +27,7 @@ pub use action::{ACTION_TABLE, Action, N_ACTIONS, TRACK_SPEED_RAD_S, TrackComman
 #[cfg(feature = "alloc")]
 pub use encode::{DenseLayer, FloatNetwork, QuantiseError};
 pub use nalgebra;
+pub use mirror::Symmetry;
 pub use network::{InputLengthError, Network, WidenedError};
 pub use observation::{OBS_LEN, Observation};
 pub use policy::Policy;

@@ -3,6 +3,7 @@
 use core::fmt;
 
 use crate::action::{Action, N_ACTIONS};
+use crate::mirror::{Symmetry, mirror_actions, mirror_stack};
 use crate::observation::OBS_LEN;
 use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at, i64_at};
 
@@ -28,7 +29,7 @@ impl fmt::Debug for Layer<'_> {
 
 impl fmt::Debug for Network<'_> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Network").field("precision", &self.precision).field("stack_len", &self.stack_len).field("layers", &self.layers).finish()
+        f.debug_struct("Network").field("precision", &self.precision).field("symmetry", &self.symmetry).field("stack_len", &self.stack_len).field("layers", &self.layers).finish()
     }
 }
 
@@ -49,6 +50,7 @@ impl Layer<'_> {
 #[derive(Clone)]
 pub struct Network<'a> {
     precision: Precision,
+    symmetry: Symmetry,
     stack_len: usize,
     input_offset: &'a [u8],
     input_scale: &'a [u8],
@@ -176,6 +178,7 @@ impl<'a> Network<'a> {
         }
         Ok(Network {
             precision: body.precision,
+            symmetry: body.symmetry,
             stack_len,
             input_offset,
             input_scale,
@@ -255,6 +258,10 @@ impl<'a> Network<'a> {
     }
 
     /// How many stacked observations the network expects.
+    pub fn symmetry(&self) -> Symmetry {
+        self.symmetry
+    }
+
     pub fn stack_len(&self) -> usize {
         self.stack_len
     }
@@ -281,8 +288,8 @@ impl<'a> Network<'a> {
     pub fn q_values(&self, input: &[f32]) -> Result<[f32; N_ACTIONS], InputLengthError> {
         self.check_input(input)?;
         Ok(match self.precision {
-            Precision::F32 => self.forward_f32(input),
-            Precision::Int8 => self.forward_int8(input).map(|q| q as f32 * self.output_scale),
+            Precision::F32 => self.seen(input, Self::forward_f32),
+            Precision::Int8 => self.seen(input, Self::forward_int8).map(|q| q as f32 * self.output_scale),
         })
     }
 
@@ -290,7 +297,7 @@ impl<'a> Network<'a> {
     /// `None` for an f32 network.
     pub fn q_values_int8(&self, input: &[f32]) -> Result<Option<[i64; N_ACTIONS]>, InputLengthError> {
         self.check_input(input)?;
-        Ok((self.precision == Precision::Int8).then(|| self.forward_int8(input)))
+        Ok((self.precision == Precision::Int8).then(|| self.seen(input, Self::forward_int8)))
     }
 
     /// The greedy action. Ties go to the lower action number; a NaN output never wins, and if
@@ -298,9 +305,22 @@ impl<'a> Network<'a> {
     pub fn act(&self, input: &[f32]) -> Result<Action, InputLengthError> {
         self.check_input(input)?;
         Ok(match self.precision {
-            Precision::F32 => argmax(&self.forward_f32(input)),
-            Precision::Int8 => argmax(&self.forward_int8(input)),
+            Precision::F32 => argmax(&self.seen(input, Self::forward_f32)),
+            Precision::Int8 => argmax(&self.seen(input, Self::forward_int8)),
         })
+    }
+
+    /// `forward` on `input` as this network takes it: a [`Symmetry::Mirror`] network is fed the
+    /// mirror image of an input from the half it did not learn, and its outputs are mirrored back.
+    fn seen<T: Copy>(&self, input: &[f32], forward: fn(&Self, &[f32]) -> [T; N_ACTIONS]) -> [T; N_ACTIONS] {
+        if !self.symmetry.mirrors(input) {
+            return forward(self, input);
+        }
+        let mut image = [0.0f32; MAX_WIDTH];
+        let image = &mut image[..input.len()];
+        image.copy_from_slice(input);
+        mirror_stack(image);
+        mirror_actions(forward(self, image))
     }
 
     fn check_input(&self, input: &[f32]) -> Result<(), InputLengthError> {
@@ -580,7 +600,7 @@ mod alignment_tests {
             .windows(2)
             .map(|w| DenseLayer { d_in: w[0], d_out: w[1], weights: vec![0.25; w[0] * w[1]], bias: vec![0.5; w[1]] })
             .collect();
-        let net = FloatNetwork { stack_len: 10, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
+        let net = FloatNetwork { stack_len: 10, symmetry: crate::Symmetry::None, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
         let calibration = [vec![1.0f32; sizes[0]]];
         for bytes in [net.encode().unwrap(), net.quantise(&calibration).unwrap()] {
             let decoded = Network::from_bytes(&bytes).unwrap();

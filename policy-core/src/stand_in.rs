@@ -64,6 +64,7 @@ impl FloatNetwork {
             .collect();
         FloatNetwork {
             stack_len: sizes[0] / OBS_LEN,
+            symmetry: crate::Symmetry::None,
             input_offset: (0..sizes[0]).map(|_| rng.uniform() * 0.2).collect(),
             input_scale: (0..sizes[0]).map(|_| 1.0 + rng.uniform() * 0.5).collect(),
             layers,

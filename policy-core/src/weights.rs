@@ -9,12 +9,13 @@ use core::fmt;
 
 use serde::{Deserialize, Serialize};
 
+use crate::mirror::Symmetry;
 use crate::observation::OBS_LEN;
 
 /// First four bytes of every weights file.
 pub const MAGIC: [u8; 4] = *b"CRWL";
 /// The only format version this build reads.
-pub const FORMAT_VERSION: u16 = 2;
+pub const FORMAT_VERSION: u16 = 3;
 /// Most layers a network may have (the default has 5).
 pub const MAX_LAYERS: usize = 8;
 /// Widest layer input or output a network may have; bounds the forward pass's stack buffers.
@@ -43,6 +44,7 @@ pub(crate) struct Body<'a> {
     pub magic: [u8; 4],
     pub version: u16,
     pub precision: Precision,
+    pub symmetry: Symmetry,
     pub obs_len: u16,
     pub stack_len: u16,
     /// f32 per input: normalised = (raw - offset) * scale.
@@ -242,6 +244,7 @@ pub(crate) fn encode_body(body: &Body<'_>) -> alloc::vec::Vec<u8> {
     w.put(&body.magic);
     w.put(&body.version);
     w.put(&body.precision);
+    w.put(&body.symmetry);
     w.put(&body.obs_len);
     w.put(&body.stack_len);
     w.blob(&body.input_offset);

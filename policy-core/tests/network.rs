@@ -3,7 +3,8 @@
 mod common;
 
 use common::{Rng, paper_network, random_input, random_network};
-use policy_core::{Action, FloatNetwork, N_ACTIONS, Network, OBS_LEN, Observation, Policy, Precision};
+use policy_core::mirror::{mirror_actions, mirror_stack};
+use policy_core::{Action, FloatNetwork, N_ACTIONS, Network, OBS_LEN, Observation, Policy, Precision, Symmetry};
 use proptest::prelude::*;
 
 /// The textbook forward pass in f64, written without policy-core's kernels.
@@ -129,6 +130,36 @@ proptest! {
             f.act(&input).unwrap() == q.act(&input).unwrap()
         }).count();
         prop_assert!(agree >= 85, "only {agree}/100 agree for sizes {sizes:?}");
+    }
+}
+
+/// A symmetric network answers a start at p > 0 exactly as it answers the mirror image at -p,
+/// with the tracks swapped, in f32 and in int8.
+#[test]
+fn a_symmetric_network_answers_the_mirror_image_with_mirrored_actions() {
+    let net = FloatNetwork { symmetry: Symmetry::Mirror, ..paper_network(3) };
+    let mut rng = Rng::new(8);
+    let calibration: Vec<Vec<f32>> = (0..64).map(|_| random_input(&mut rng, &net)).collect();
+    let (f32_bytes, int8_bytes) = (net.encode().unwrap(), net.quantise(&calibration).unwrap());
+    let plain_bytes = FloatNetwork { symmetry: Symmetry::None, ..net.clone() }.encode().unwrap();
+    let plain = Network::from_bytes(&plain_bytes).unwrap();
+    for bytes in [&f32_bytes, &int8_bytes] {
+        let symmetric = Network::from_bytes(bytes).unwrap();
+        assert_eq!(symmetric.symmetry(), Symmetry::Mirror);
+        for _ in 0..200 {
+            let input = random_input(&mut rng, &net);
+            let mut image = input.clone();
+            mirror_stack(&mut image);
+            let (q, q_image) = (symmetric.q_values(&input).unwrap(), symmetric.q_values(&image).unwrap());
+            assert_eq!(q, mirror_actions(q_image));
+            assert_eq!(symmetric.act(&input).unwrap(), symmetric.act(&image).unwrap().mirrored());
+            // Of a stack and its image (p != 0), one is fed as it is: the half the network learned.
+            let (learned, q_learned) = if symmetric.symmetry().mirrors(&input) { (&image, q_image) } else { (&input, q) };
+            assert!(!symmetric.symmetry().mirrors(learned));
+            if symmetric.precision() == Precision::F32 {
+                assert_eq!(q_learned, plain.q_values(learned).unwrap());
+            }
+        }
     }
 }
 

@@ -4,7 +4,7 @@ mod common;
 
 use common::{paper_network, random_input, random_network, Rng};
 use policy_core::weights::{FORMAT_VERSION, MAGIC};
-use policy_core::{Field, FloatNetwork, N_ACTIONS, Network, OBS_LEN, WeightsError};
+use policy_core::{Field, FloatNetwork, N_ACTIONS, Network, OBS_LEN, Symmetry, WeightsError};
 use proptest::prelude::*;
 
 const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
@@ -75,6 +75,18 @@ fn rejects_unknown_version() {
     let err = Network::from_bytes(&with_fresh_crc(bytes)).unwrap_err();
     assert_eq!(err, WeightsError::UnsupportedVersion { found: 1, supported: FORMAT_VERSION });
     assert!(err.to_string().contains("version 1"));
+}
+
+#[test]
+fn symmetry_round_trips_and_an_unknown_one_is_refused() {
+    let net = FloatNetwork { symmetry: Symmetry::Mirror, ..small() };
+    let bytes = net.encode().unwrap();
+    assert_eq!(Network::from_bytes(&bytes).unwrap().symmetry(), Symmetry::Mirror);
+    // Magic (4 bytes), version and precision (one byte each), then the symmetry.
+    assert_eq!(bytes[6], 1);
+    let mut unknown = bytes.clone();
+    unknown[6] = 7;
+    assert_eq!(Network::from_bytes(&with_fresh_crc(unknown)).unwrap_err(), WeightsError::Malformed);
 }
 
 #[test]

@@ -7,7 +7,7 @@ use burn::nn::loss::HuberLossConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use policy_core::{FloatNetwork, N_ACTIONS};
+use policy_core::{FloatNetwork, N_ACTIONS, Symmetry};
 
 use super::config::{DqnConfig, LossKind};
 use super::network::{QNetwork, tensor_values};
@@ -48,6 +48,8 @@ pub struct Agent {
     target: QNetwork,
     optimizer: ModuleOptimizer,
     normaliser: Normaliser,
+    /// Travels into every exported network: the inputs it learns from are canonical.
+    symmetry: Symmetry,
     learning_rate: f64,
     loss: LossKind,
     huber_delta: f32,
@@ -83,6 +85,7 @@ impl Agent {
             target,
             optimizer: AdamConfig::new().init(),
             normaliser,
+            symmetry: config.symmetry,
             learning_rate: config.learning_rate,
             loss: config.loss,
             huber_delta: config.huber_delta,
@@ -113,12 +116,12 @@ impl Agent {
 
     /// The online network as policy-core's f32 network (what acting and the files use).
     pub fn export(&self, stack_len: usize) -> FloatNetwork {
-        self.online.export(&self.normaliser, stack_len)
+        self.online.export(&self.normaliser, self.symmetry, stack_len)
     }
 
     /// The target network, exported the same way (for tests of the sync).
     pub fn export_target(&self, stack_len: usize) -> FloatNetwork {
-        self.target.export(&self.normaliser, stack_len)
+        self.target.export(&self.normaliser, self.symmetry, stack_len)
     }
 
     /// Q-values of raw (un-normalised) inputs `[n, d_in]` through burn's online network.

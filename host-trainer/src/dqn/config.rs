@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use policy_core::Symmetry;
 use serde::{Deserialize, Serialize};
 
 /// Loss between Q(s, a) and its TD target.
@@ -70,6 +71,10 @@ pub struct DqnConfig {
     pub require_went_over: bool,
     /// Store every transition a second time seen in a mirror (y -> -y, actions left <-> right).
     pub mirror_augment: bool,
+    /// `mirror`: the network learns the starts with p <= 0 only and answers p > 0 in the mirror
+    /// (policy-core's `Symmetry::Mirror`, stored in the weights file); every transition is stored
+    /// as that half sees it, so both sides train one half. `none`: the paper.
+    pub symmetry: Symmetry,
     /// Greedy evaluation during training, to keep the best network: every this many episodes
     /// (0: never; the last network is exported).
     pub select_every_episodes: u64,
@@ -104,6 +109,7 @@ impl Default for DqnConfig {
             policy_refresh_updates: 10,
             require_went_over: false,
             mirror_augment: false,
+            symmetry: Symmetry::None,
             select_every_episodes: 0,
             select_starts_per_segment: 10,
             checkpoint_every_episodes: 100,
@@ -172,6 +178,9 @@ impl DqnConfig {
         if self.replay_capacity < self.batch_size {
             return fail("replay_capacity", &self.replay_capacity, "must be at least batch_size");
         }
+        if self.mirror_augment && self.symmetry == Symmetry::Mirror {
+            return fail("mirror_augment", &self.mirror_augment, "has no use with symmetry = \"mirror\": that network never sees the mirrored half");
+        }
         if self.warmup_steps < self.batch_size as u64 {
             return fail("warmup_steps", &self.warmup_steps, "must be at least batch_size (the first batch comes from it)");
         }
@@ -229,5 +238,9 @@ mod tests {
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "gamma", .. })));
         let c = DqnConfig { batch_size: 0, ..DqnConfig::default() };
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "batch_size", .. })));
+        let c = DqnConfig { mirror_augment: true, symmetry: Symmetry::Mirror, ..DqnConfig::default() };
+        assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "mirror_augment", .. })));
+        let c: DqnConfig = toml::from_str("symmetry = \"mirror\"").unwrap();
+        assert_eq!(c.symmetry, Symmetry::Mirror);
     }
 }

@@ -3,7 +3,7 @@
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
 use burn::tensor::{Device, Tensor, activation::relu};
-use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS};
+use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS, Symmetry};
 
 use super::normalise::Normaliser;
 
@@ -66,9 +66,10 @@ impl QNetwork {
     }
 
     /// The policy-core network: these weights behind `normaliser`'s input normalisation.
-    pub fn export(&self, normaliser: &Normaliser, stack_len: usize) -> FloatNetwork {
+    pub fn export(&self, normaliser: &Normaliser, symmetry: Symmetry, stack_len: usize) -> FloatNetwork {
         FloatNetwork {
             stack_len,
+            symmetry,
             input_offset: normaliser.offset.clone(),
             input_scale: normaliser.scale.clone(),
             layers: self.dense_layers(),

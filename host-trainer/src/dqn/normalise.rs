@@ -1,12 +1,9 @@
 //! Input normalisation (stored in the weights file) and the left-right mirror.
 
-use policy_core::{Action, FloatNetwork, OBS_LEN};
+use policy_core::mirror::MIRRORED_FIELDS;
+use policy_core::{Action, FloatNetwork, OBS_LEN, Symmetry};
 
 use serde::{Deserialize, Serialize};
-
-/// Observation fields that change sign in a mirror through the robot's x-z plane:
-/// y, vy, roll, yaw, roll rate, yaw rate and p (see `Observation::to_array` for the order).
-pub const MIRRORED_FIELDS: [usize; 7] = [1, 4, 6, 8, 9, 11, 12];
 
 /// Smallest standard deviation used as a scale: a field that hardly moves during warm-up (the
 /// start height, say) must not be blown up to huge inputs later.
@@ -88,20 +85,15 @@ impl Normaliser {
     }
 }
 
-/// A state stack seen in the mirror, in place.
-pub fn mirror_stack(stack: &mut [f32]) {
-    for frame in stack.chunks_exact_mut(OBS_LEN) {
-        for &k in &MIRRORED_FIELDS {
-            frame[k] = -frame[k];
-        }
-    }
-}
-
 /// The network that acts in the mirror world: fed a raw observation, it mirrors it (folded into
 /// the input normalisation: offset and scale change sign) and answers with the mirrored actions
 /// (the output rows permuted). A D2 network becomes a D4 network with no change to the runtime.
+/// A [`Symmetry::Mirror`] network is its own mirror image.
 pub fn mirror_network(network: &FloatNetwork) -> FloatNetwork {
     let mut mirrored = network.clone();
+    if network.symmetry == Symmetry::Mirror {
+        return mirrored;
+    }
     for (i, (offset, scale)) in mirrored.input_offset.iter_mut().zip(mirrored.input_scale.iter_mut()).enumerate() {
         if MIRRORED_FIELDS.contains(&(i % OBS_LEN)) {
             *offset = -*offset;

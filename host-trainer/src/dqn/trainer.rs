@@ -5,6 +5,7 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use policy_core::mirror::mirror_stack;
 use policy_core::{Action, FloatNetwork, N_ACTIONS, Network, OBS_LEN, STACK_LEN, StateStack};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -13,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::agent::Agent;
 use super::config::{DqnConfig, NormalisationKind};
 use super::metrics::{EpisodeRecord, recent_summary};
-use super::normalise::{Normaliser, mirror_stack};
+use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{Env, Segment, Start};
 use crate::eval::run_episode;
@@ -230,6 +231,11 @@ impl Trainer {
         &self.agent
     }
 
+    /// The experiences learnt from, as the network is fed them.
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.run.replay
+    }
+
     /// Trains until the configured episode count (or `stop_after` more episodes) and returns
     /// the outcome; a checkpoint is written every `checkpoint_every_episodes` and at the end.
     pub fn run(&mut self, stop_after: Option<u64>) -> Result<TrainOutcome, TrainError> {
@@ -367,14 +373,19 @@ impl Trainer {
                 reward += discount * r;
                 discount *= c.gamma;
             }
-            let (mut state, action, _) = ep.pending.pop_front().unwrap_or_default();
+            let (mut state, mut action, _) = ep.pending.pop_front().unwrap_or_default();
             let mut next_state = ep.stack.input().to_vec();
             let discount = if done { 0.0 } else { discount };
+            // A symmetric network learns each state as it will be fed it (its own p decides).
+            if c.symmetry.canonicalise(&mut state) {
+                action = mirrored_action(action);
+            }
+            c.symmetry.canonicalise(&mut next_state);
             self.run.replay.push(Transition { state: &state, action, reward, discount, next_state: &next_state });
             if c.mirror_augment {
                 mirror_stack(&mut state);
                 mirror_stack(&mut next_state);
-                let action = Action::from_index(action as usize).map_or(action, |a| a.mirrored().index() as u8);
+                let action = mirrored_action(action);
                 self.run.replay.push(Transition { state: &state, action, reward, discount, next_state: &next_state });
             }
         }
@@ -460,6 +471,11 @@ fn load_state(path: &Path) -> Result<RunState, TrainError> {
     let err = |message: String| TrainError::State { path: path.display().to_string(), message };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
     postcard::from_bytes(&bytes).map_err(|e| err(e.to_string()))
+}
+
+/// The stored action number seen in the mirror.
+fn mirrored_action(action: u8) -> u8 {
+    Action::from_index(action as usize).map_or(action, |a| a.mirrored().index() as u8)
 }
 
 fn segment_names(segments: &[Segment]) -> Vec<String> {
