@@ -1,33 +1,58 @@
-//! One decision on the host: push an observation, forward pass, argmax. f32 and int8. Then the
-//! layer kernels alone, each instruction set this machine runs (the AVX-512 kernels are picked at
-//! run time, so the decisions above use them where the CPU has them), on a layer of 128 inputs
-//! and 512 outputs: hidden-layer rows, and in f32 256 KB of weights streaming from L2 as a whole
-//! decision's 268 KB do.
+//! One decision on the host: push an observation, forward pass, argmax. f32 with the dense row
+//! kernels and with the transposed weights attached (zero ReLU outputs' weights skipped), and
+//! int8; on a stand-in network with random observations (about half the hidden inputs are zero)
+//! and on the shipped policy with its golden file's simulated observations (about 90% zero).
+//! Then the layer kernels alone, each instruction set this machine runs (the AVX-512 kernels are
+//! picked at run time, so the decisions above use them where the CPU has them), on a layer of 128
+//! inputs and 512 outputs: hidden-layer rows, and in f32 256 KB of weights streaming from L2 as a
+//! whole dense decision's 268 KB do.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
 
 use common::{Rng, paper_network, random_input};
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
-use policy_core::{OBS_LEN, Observation, Policy};
+use policy_core::golden::Golden;
+use policy_core::{Network, OBS_LEN, Observation, Policy};
 
-fn decision(c: &mut Criterion) {
-    let net = paper_network(1);
-    let mut rng = Rng::new(2);
-    let calibration: Vec<Vec<f32>> = (0..256).map(|_| random_input(&mut rng, &net)).collect();
-    let files = [("f32", net.encode().unwrap()), ("int8", net.quantise(&calibration).unwrap())];
-    let observations: Vec<Observation> =
-        (0..64).map(|_| Observation::from_array(core::array::from_fn::<f32, OBS_LEN, _>(|_| rng.normal()))).collect();
-    for (name, bytes) in &files {
-        let mut policy: Policy = Policy::from_bytes(bytes).unwrap();
+/// A policy over `bytes`, with `transposed` attached if given.
+fn policy<'a>(bytes: &'a [u8], transposed: Option<&'a [u8]>) -> Policy<'a> {
+    let mut network = Network::from_bytes(bytes).unwrap();
+    if let Some(blob) = transposed {
+        network.attach_transposed(blob).unwrap();
+    }
+    Policy::new(network).unwrap()
+}
+
+/// f32 dense, f32 sparse and int8 decisions over `observations`, in one group.
+fn decisions(c: &mut Criterion, group: &str, f32_file: &[u8], int8_file: &[u8], observations: &[Observation]) {
+    let transposed = Network::from_bytes(f32_file).unwrap().transposed_weights().unwrap();
+    let mut group = c.benchmark_group(group);
+    for (name, mut policy) in [("f32_dense", policy(f32_file, None)), ("f32_sparse", policy(f32_file, Some(&transposed))), ("int8", policy(int8_file, None))] {
         let mut k = 0;
-        c.bench_function(&format!("decision_{name}"), |b| {
+        group.bench_function(name, |b| {
             b.iter(|| {
                 k = (k + 1) % observations.len();
                 black_box(policy.act(black_box(&observations[k])))
             })
         });
     }
+    group.finish();
+}
+
+fn decision(c: &mut Criterion) {
+    let net = paper_network(1);
+    let mut rng = Rng::new(2);
+    let calibration: Vec<Vec<f32>> = (0..256).map(|_| random_input(&mut rng, &net)).collect();
+    let observations: Vec<Observation> =
+        (0..64).map(|_| Observation::from_array(core::array::from_fn::<f32, OBS_LEN, _>(|_| rng.normal()))).collect();
+    decisions(c, "decision_stand_in", &net.encode().unwrap(), &net.quantise(&calibration).unwrap(), &observations);
+
+    // The episodes run on as one: two episode starts in 202 steps barely change what the stack holds.
+    let read = |name: &str| std::fs::read(format!("{}/../host-trainer/policies/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let golden = read("default.golden");
+    let observations: Vec<Observation> = Golden::from_bytes(&golden).unwrap().steps().map(|step| step.observation).collect();
+    decisions(c, "decision_shipped", &read("default.postcard"), &read("default-int8.postcard"), &observations);
 }
 
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]

@@ -1,12 +1,15 @@
-//! The f32 dot product of a weight row (little-endian f32 bytes) with the activations, and an
-//! FPU kernel for Cortex-M4F/M7 (VLDM + VMLA) that gives the same bits.
+//! The f32 dot product of a weight row (little-endian f32 bytes) with the activations, an FPU
+//! kernel for Cortex-M4F/M7 (VLDM + VMLA) that gives the same bits, and a host kernel over the
+//! weights input-major that skips zero inputs, also with the same bits (`matvec_columns`).
 //!
 //! The summation order is fixed: `LANES` partial sums over the chunks, the tail added in order,
 //! then a fixed pairwise tree. VMLA.F32 is a chained (not fused) multiply-add: it rounds the
 //! product, then the sum, exactly like `acc += w * x` in Rust, so the FPU kernel is bit-identical
 //! (the self-test compares every Q-value with the host's).
 
-use crate::weights::f32_at;
+use core::mem::MaybeUninit;
+
+use crate::weights::{MAX_WIDTH, f32_at};
 
 /// Partial sums per row.
 pub const LANES: usize = 16;
@@ -56,6 +59,144 @@ pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
     }
 }
 
+/// `matvec` over the weights input-major (`columns`: `x.len()` columns of `out.len()` f32, as
+/// little-endian bytes; see `Network::attach_transposed`), skipping the columns of inputs that
+/// are exactly zero, as most ReLU outputs are: their weights are never read. Output `j` is
+/// `dot_portable`'s sequence of f32 operations (input `i` into partial sum `i % LANES`, the
+/// tree, then the tail) minus the products w * ±0: a sum that starts at +0.0 never becomes -0.0
+/// under round-to-nearest, so adding ±0.0 never changes it, and the bits stay the same.
+/// Separate multiply and add (Rust never fuses them); vectorised over the outputs.
+/// Panics unless `columns` holds those columns and `x.len()`, `out.len()` are at most `MAX_WIDTH`.
+pub fn matvec_columns(columns: &[u8], x: &[f32], out: &mut [f32]) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    if x86::has_avx512() {
+        // SAFETY: the CPU has AVX-512.
+        return unsafe { x86::matvec_columns_avx512(columns, x, out) };
+    }
+    matvec_columns_portable(columns, x, out)
+}
+
+/// Whether `matvec_columns` beats the row kernels on `x`: when at least 5/8 of it is zero, as
+/// the columns it does read come slower than rows. Measured on the host's Xeon, a 128 x 128
+/// layer from L2: as fast as rows at 55% zeros, 1.1 times as long at 50%, half as long at 80%;
+/// decisions of the stand-in network (about half its hidden inputs zero) took 6% longer than
+/// rows alone with the switch at 55%, 1-2% with it at 60-75%.
+pub fn columns_pay_off(x: &[f32]) -> bool {
+    8 * x.iter().filter(|&&x| x == 0.0).count() >= 5 * x.len()
+}
+
+/// `matvec_columns` for any target; inlined into the AVX-512 build of it.
+#[inline(always)]
+pub fn matvec_columns_portable(columns: &[u8], x: &[f32], out: &mut [f32]) {
+    let d_out = out.len();
+    assert!(columns.len() == 4 * x.len() * d_out && x.len().max(d_out) <= MAX_WIDTH, "matvec_columns: columns are not x.len() columns of out.len() f32, both <= MAX_WIDTH");
+    // Which inputs are nonzero, 64 to a word, found without a branch per input (which are zero
+    // is unpredictable); then only those are visited, in order.
+    let mut nonzero = [0u64; MAX_WIDTH.div_ceil(64)];
+    for (word, x) in nonzero.iter_mut().zip(x.chunks(64)) {
+        *word = x.iter().enumerate().fold(0, |word, (b, &x)| word | ((x != 0.0) as u64) << b);
+    }
+    let nonzero = nonzero.iter().enumerate().flat_map(|(w, &word)| set_bits(word).map(move |b| 64 * w + b));
+    let mut storage = Rows([[MaybeUninit::uninit(); MAX_WIDTH]; LANES]);
+    let mut lanes = storage.0.each_mut().map(|row| Lane::Zero(&mut row[..d_out]));
+    // `out` holds the tail (the inputs after the last whole chunk) until the end.
+    out.fill(0.0);
+    let whole = x.len() / LANES * LANES;
+    for i in nonzero {
+        let x = x[i];
+        let column = &columns[4 * d_out * i..4 * d_out * (i + 1)];
+        let products = column.as_chunks::<4>().0.iter().map(|w| f32::from_le_bytes(*w) * x);
+        if i < whole {
+            lanes[i % LANES].add(products);
+        } else {
+            for (tail, p) in out.iter_mut().zip(products) {
+                *tail += p;
+            }
+        }
+    }
+    // `dot_portable`'s tree.
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for k in 0..width {
+            let high = lanes[k + width].take();
+            lanes[k] = lanes[k].take().plus(high);
+        }
+    }
+    // Partial sum 0 plus the tail (tail + sum is sum + tail, bit for bit).
+    if let Lane::Sums(sums) = &lanes[0] {
+        for (y, sum) in out.iter_mut().zip(sums.iter()) {
+            *y += sum;
+        }
+    }
+}
+
+/// The positions of `word`'s set bits, lowest first.
+#[inline(always)]
+fn set_bits(mut word: u64) -> impl Iterator<Item = usize> {
+    core::iter::from_fn(move || {
+        let bit = (word != 0).then(|| word.trailing_zeros() as usize);
+        word &= word.wrapping_sub(1);
+        bit
+    })
+}
+
+/// The lanes' storage, in whole 64-byte lines: vector loads and stores that straddle two lines
+/// cost twice.
+#[repr(align(64))]
+struct Rows([[MaybeUninit<f32>; MAX_WIDTH]; LANES]);
+
+/// One partial sum of every output. Rows are not zeroed in advance: a lane is +0.0 until its
+/// first product p arrives, which `dot_portable`'s first add (0.0 + p) then writes.
+enum Lane<'a> {
+    Zero(&'a mut [MaybeUninit<f32>]),
+    Sums(&'a mut [f32]),
+}
+
+impl<'a> Lane<'a> {
+    #[inline(always)]
+    fn take(&mut self) -> Self {
+        core::mem::replace(self, Lane::Zero(&mut []))
+    }
+
+    /// Adds one product per output.
+    #[inline(always)]
+    fn add(&mut self, products: impl ExactSizeIterator<Item = f32>) {
+        match self.take() {
+            Lane::Sums(sums) => {
+                for (sum, p) in sums.iter_mut().zip(products) {
+                    *sum += p;
+                }
+                *self = Lane::Sums(sums);
+            }
+            Lane::Zero(row) => {
+                assert!(products.len() == row.len(), "one product per output");
+                for (sum, p) in row.iter_mut().zip(products) {
+                    sum.write(0.0 + p);
+                }
+                // SAFETY: every element of `row` was written just now.
+                *self = Lane::Sums(unsafe { row.assume_init_mut() });
+            }
+        }
+    }
+
+    /// The tree's `self + other`, per output. A lane still at +0.0 leaves the other's sums as they
+    /// are: +0.0 + s = s for every sum s (never -0.0), so it is skipped.
+    #[inline(always)]
+    fn plus(self, other: Self) -> Self {
+        match (self, other) {
+            (Lane::Sums(sums), Lane::Sums(other)) => {
+                for (sum, other) in sums.iter_mut().zip(other.iter()) {
+                    *sum += other;
+                }
+                Lane::Sums(sums)
+            }
+            (Lane::Zero(_), other) => other,
+            (lane, Lane::Zero(_)) => lane,
+        }
+    }
+}
+
 /// The dot product of one row with the fastest one-row kernel this target has.
 pub fn dot(row: &[u8], x: &[f32]) -> f32 {
     #[cfg(all(target_arch = "arm", target_feature = "fpregs", target_feature = "mclass"))]
@@ -82,6 +223,16 @@ pub mod x86 {
         unsafe {
             if has_avx512() { matvec_avx512(weights, x, out) } else { matvec_avx2(weights, x, out) }
         }
+    }
+
+    /// `matvec_columns` in 16-lane vectors: half the instructions of the AVX2 build, whose
+    /// decisions of the shipped policy took 1.17 times as long.
+    ///
+    /// # Safety
+    /// Only where `has_avx512()`.
+    #[target_feature(enable = "avx512f")]
+    pub fn matvec_columns_avx512(columns: &[u8], x: &[f32], out: &mut [f32]) {
+        super::matvec_columns_portable(columns, x, out)
     }
 
     /// Whether this CPU and its OS run the AVX-512 kernels here and in `int8_kernel` (F, BW, VL

@@ -26,7 +26,7 @@ pub use action::{ACTION_TABLE, Action, N_ACTIONS, TRACK_SPEED_RAD_S, TrackComman
 #[cfg(feature = "alloc")]
 pub use encode::{DenseLayer, FloatNetwork, QuantiseError};
 pub use nalgebra;
-pub use network::{InputLengthError, Network, WidenedError};
+pub use network::{InputLengthError, Network, WeightsCopyError, WidenedError};
 pub use observation::{OBS_LEN, Observation};
 pub use policy::Policy;
 pub use stack::{INPUT_LEN, STACK_LEN, StateStack};

@@ -15,8 +15,9 @@ pub struct Layer<'a> {
     bias: &'a [u8],
     multiplier: &'a [u8],
     shift: &'a [u8],
-    /// The weights as little-endian i16, checked equal (`Network::attach_widened`); empty if none.
-    widened: &'a [u8],
+    /// The weights as an attached `WeightsCopy` lays them out (int8: widened to i16; f32:
+    /// input-major), checked equal to the file's; empty if none.
+    copy: &'a [u8],
 }
 
 /// Shapes only: the arrays are tens of kilobytes.
@@ -57,33 +58,95 @@ pub struct Network<'a> {
     layers: heapless::Vec<Layer<'a>, MAX_LAYERS>,
 }
 
-/// Why [`Network::attach_widened`] refused a blob.
+/// A copy of some layers' weights in another layout, made on the host and attached beside the
+/// weights file for a faster kernel. Both the blob and its check come from [`WeightsCopy::word`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum WidenedError {
-    /// Only int8 networks have weights to widen.
-    NotInt8,
-    /// The blob is not every hidden layer's weights as i16 (with padding).
-    Length { expected: usize, found: usize },
-    /// The blob does not start on a 4-byte boundary (the kernels load words).
-    Misaligned,
-    /// A value differs from the weights file's (`index` = the layer's weight count: non-zero padding).
-    Mismatch { layer: usize, index: usize },
+enum WeightsCopy {
+    /// The int8 hidden layers' weights as little-endian i16, each layer padded to 4 bytes: a
+    /// Cortex-M4's SMLAD multiplies them in pairs as they lie (`Network::attach_widened`).
+    Widened,
+    /// The f32 weights of every layer after the first, input-major (column `i` = input `i`'s
+    /// weight for each output): the host skips the columns of zero ReLU outputs
+    /// (`Network::attach_transposed`). The first layer's inputs are dense, so its rows stay.
+    Transposed,
 }
 
-impl fmt::Display for WidenedError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+impl WeightsCopy {
+    fn precision(self) -> Precision {
         match self {
-            Self::NotInt8 => write!(f, "widened weights: the network is not int8"),
-            Self::Length { expected, found } => write!(f, "widened weights: {found} bytes, the network's hidden layers need {expected}"),
-            Self::Misaligned => write!(f, "widened weights: the blob does not start on a 4-byte boundary"),
-            Self::Mismatch { layer, index } => {
-                write!(f, "widened weights: layer {layer} value {index} differs from the weights file")
+            Self::Widened => Precision::Int8,
+            Self::Transposed => Precision::F32,
+        }
+    }
+
+    /// The layers the copy holds, by index.
+    fn layers(self, count: usize) -> core::ops::Range<usize> {
+        match self {
+            Self::Widened => 0..count - 1,
+            Self::Transposed => 1..count,
+        }
+    }
+
+    /// Bytes per weight.
+    fn value_len(self) -> usize {
+        match self {
+            Self::Widened => 2,
+            Self::Transposed => 4,
+        }
+    }
+
+    /// Bytes of `layer`'s part of the blob: its weights, then zeros to a 4-byte boundary.
+    fn part_len(self, layer: &Layer) -> usize {
+        (self.value_len() * layer.d_in * layer.d_out).next_multiple_of(4)
+    }
+
+    /// Word `w` (bytes 4w..4w + 4) of `layer`'s part.
+    fn word(self, layer: &Layer, w: usize) -> [u8; 4] {
+        match self {
+            Self::Widened => {
+                let value = |k: usize| layer.weights.get(k).map_or(0, |&v| v as i8 as i16).to_le_bytes();
+                let ([a, b], [c, d]) = (value(2 * w), value(2 * w + 1));
+                [a, b, c, d]
+            }
+            Self::Transposed => {
+                let (input, output) = (w / layer.d_out, w % layer.d_out);
+                layer.weights.as_chunks::<4>().0[output * layer.d_in + input]
             }
         }
     }
 }
 
-impl core::error::Error for WidenedError {}
+/// Why [`Network::attach_widened`] or [`Network::attach_transposed`] refused a blob.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WeightsCopyError {
+    /// The copy is for the other precision (widened: int8, transposed: f32).
+    Precision { needs: Precision },
+    /// The blob is not the copied layers' weights (with padding).
+    Length { expected: usize, found: usize },
+    /// The widened blob does not start on a 4-byte boundary (the kernels load words).
+    Misaligned,
+    /// A value differs from the weights file's (`layer` counts all layers, `index` the values of
+    /// its part of the blob; `index` = the weight count: non-zero padding).
+    Mismatch { layer: usize, index: usize },
+}
+
+/// The name the firmware knows it by.
+pub type WidenedError = WeightsCopyError;
+
+impl fmt::Display for WeightsCopyError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Precision { needs } => write!(f, "weights copy: only for {needs:?} networks"),
+            Self::Length { expected, found } => write!(f, "weights copy: {found} bytes, the network's copied layers need {expected}"),
+            Self::Misaligned => write!(f, "weights copy: the blob does not start on a 4-byte boundary"),
+            Self::Mismatch { layer, index } => {
+                write!(f, "weights copy: layer {layer} value {index} differs from the weights file")
+            }
+        }
+    }
+}
+
+impl core::error::Error for WeightsCopyError {}
 
 /// The input slice does not have the network's input width.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -140,7 +203,7 @@ impl<'a> Network<'a> {
                 bias: raw.bias.checked()?,
                 multiplier: raw.multiplier.checked()?,
                 shift: raw.shift.checked()?,
-                widened: &[],
+                copy: &[],
             };
             if int8 && l + 1 == body.layers.len() {
                 // The output layer: 16-bit weights, 64-bit biases, no requantisation.
@@ -185,67 +248,73 @@ impl<'a> Network<'a> {
         })
     }
 
-    /// Bytes of the blob `attach_widened` takes: every int8 hidden layer's weights as
-    /// little-endian i16, layer after layer, each padded to a 4-byte boundary.
-    fn widened_len(&self) -> usize {
-        self.hidden_layers().iter().map(|l| (2 * l.d_in * l.d_out).next_multiple_of(4)).sum()
-    }
-
-    /// The layers with requantised int8 weights (all but the output layer); none for f32.
-    fn hidden_layers(&self) -> &[Layer<'a>] {
-        match self.precision {
-            Precision::Int8 => &self.layers[..self.layers.len() - 1],
-            Precision::F32 => &[],
-        }
-    }
-
     /// The blob for [`Network::attach_widened`], built on the host (e.g. by a firmware build).
     #[cfg(feature = "alloc")]
-    pub fn widened_weights(&self) -> Result<alloc::vec::Vec<u8>, WidenedError> {
-        if self.precision != Precision::Int8 {
-            return Err(WidenedError::NotInt8);
-        }
-        let mut blob = alloc::vec::Vec::with_capacity(self.widened_len());
-        for layer in self.hidden_layers() {
-            blob.extend(layer.weights.iter().flat_map(|&w| (w as i8 as i16).to_le_bytes()));
-            blob.resize(blob.len().next_multiple_of(4), 0);
-        }
-        Ok(blob)
+    pub fn widened_weights(&self) -> Result<alloc::vec::Vec<u8>, WeightsCopyError> {
+        self.weights_copy(WeightsCopy::Widened)
     }
 
-    /// Multiplies the hidden layers with `blob` (from [`Network::widened_weights`], e.g. kept in
-    /// flash beside the weights file) instead of the file's int8 weights: a Cortex-M4's SMLAD
-    /// then multiplies weight pairs as they lie in memory instead of unpacking bytes first, for
-    /// twice the weights' flash. Every value is checked against the file, so the results stay
+    /// Multiplies the int8 hidden layers with `blob` (from [`Network::widened_weights`], e.g.
+    /// kept in flash beside the weights file) instead of the file's int8 weights: a Cortex-M4's
+    /// SMLAD then multiplies weight pairs as they lie in memory instead of unpacking bytes first,
+    /// for twice the weights' flash. Every value is checked against the file, so the results stay
     /// bit-identical; on a refusal nothing is attached.
-    pub fn attach_widened(&mut self, blob: &'a [u8]) -> Result<(), WidenedError> {
-        if self.precision != Precision::Int8 {
-            return Err(WidenedError::NotInt8);
+    pub fn attach_widened(&mut self, blob: &'a [u8]) -> Result<(), WeightsCopyError> {
+        self.attach_copy(WeightsCopy::Widened, blob)
+    }
+
+    /// The blob for [`Network::attach_transposed`], built on the host.
+    #[cfg(feature = "alloc")]
+    pub fn transposed_weights(&self) -> Result<alloc::vec::Vec<u8>, WeightsCopyError> {
+        self.weights_copy(WeightsCopy::Transposed)
+    }
+
+    /// Multiplies the f32 layers after the first with `blob` (from
+    /// [`Network::transposed_weights`]: their weights input-major, as many bytes again), skipping
+    /// the weights of inputs that are exactly zero: most ReLU outputs are, so a decision reads far
+    /// fewer weights. The results stay bit-identical (see `f32_kernel::matvec_columns`); every
+    /// value is checked against the file, and on a refusal nothing is attached.
+    pub fn attach_transposed(&mut self, blob: &'a [u8]) -> Result<(), WeightsCopyError> {
+        self.attach_copy(WeightsCopy::Transposed, blob)
+    }
+
+    #[cfg(feature = "alloc")]
+    fn weights_copy(&self, copy: WeightsCopy) -> Result<alloc::vec::Vec<u8>, WeightsCopyError> {
+        if self.precision != copy.precision() {
+            return Err(WeightsCopyError::Precision { needs: copy.precision() });
         }
-        let expected = self.widened_len();
+        let layers = &self.layers[copy.layers(self.layers.len())];
+        Ok(layers.iter().flat_map(|layer| (0..copy.part_len(layer) / 4).flat_map(move |w| copy.word(layer, w))).collect())
+    }
+
+    fn attach_copy(&mut self, copy: WeightsCopy, blob: &'a [u8]) -> Result<(), WeightsCopyError> {
+        if self.precision != copy.precision() {
+            return Err(WeightsCopyError::Precision { needs: copy.precision() });
+        }
+        let copied = copy.layers(self.layers.len());
+        let expected = self.layers[copied.clone()].iter().map(|layer| copy.part_len(layer)).sum();
         if blob.len() != expected {
-            return Err(WidenedError::Length { expected, found: blob.len() });
+            return Err(WeightsCopyError::Length { expected, found: blob.len() });
         }
-        if !(blob.as_ptr() as usize).is_multiple_of(4) {
-            return Err(WidenedError::Misaligned);
+        if copy == WeightsCopy::Widened && !(blob.as_ptr() as usize).is_multiple_of(4) {
+            return Err(WeightsCopyError::Misaligned);
         }
         let mut parts = heapless::Vec::<&'a [u8], MAX_LAYERS>::new();
         let mut rest = blob;
-        for (l, layer) in self.hidden_layers().iter().enumerate() {
-            let (part, next) = rest.split_at((2 * layer.d_in * layer.d_out).next_multiple_of(4));
-            let values = part.as_chunks::<2>().0.iter().map(|&b| i16::from_le_bytes(b));
-            let padding_is_zero = part[2 * layer.weights.len()..].iter().all(|&b| b == 0);
-            if let Some(index) = values.zip(layer.weights).position(|(v, &w)| v != w as i8 as i16) {
-                return Err(WidenedError::Mismatch { layer: l, index });
+        for l in copied.clone() {
+            let layer = &self.layers[l];
+            let (part, next) = rest.split_at(copy.part_len(layer));
+            for (w, found) in part.as_chunks::<4>().0.iter().enumerate() {
+                let expected = copy.word(layer, w);
+                if let Some(byte) = found.iter().zip(&expected).position(|(a, b)| a != b) {
+                    return Err(WeightsCopyError::Mismatch { layer: l, index: (4 * w + byte) / copy.value_len() });
+                }
             }
-            if !padding_is_zero {
-                return Err(WidenedError::Mismatch { layer: l, index: layer.weights.len() });
-            }
-            let _ = parts.push(&part[..2 * layer.weights.len()]);
+            let _ = parts.push(&part[..copy.value_len() * layer.d_in * layer.d_out]);
             rest = next;
         }
-        for (layer, part) in self.layers.iter_mut().zip(parts) {
-            layer.widened = part;
+        for (layer, part) in self.layers[copied].iter_mut().zip(parts) {
+            layer.copy = part;
         }
         Ok(())
     }
@@ -323,8 +392,13 @@ impl<'a> Network<'a> {
         let (mut x, mut y) = (&mut a, &mut b);
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
-            let z = &mut y[..layer.d_out];
-            crate::f32_kernel::matvec(layer.weights, &x[..layer.d_in], z);
+            let (inputs, z) = (&x[..layer.d_in], &mut y[..layer.d_out]);
+            // Both give the same bits: the columns where they are faster.
+            if !layer.copy.is_empty() && crate::f32_kernel::columns_pay_off(inputs) {
+                crate::f32_kernel::matvec_columns(layer.copy, inputs, z);
+            } else {
+                crate::f32_kernel::matvec(layer.weights, inputs, z);
+            }
             // Plain loops over whole slices: they vectorise. (z + bias is bias + z, bit for bit.)
             for (z, bias) in z.iter_mut().zip(layer.bias_f32()) {
                 *z += bias;
@@ -353,10 +427,10 @@ impl<'a> Network<'a> {
         let mut products = [0i32; MAX_WIDTH];
         for layer in hidden {
             let (inputs, products) = (&x[..layer.d_in], &mut products[..layer.d_out]);
-            if layer.widened.is_empty() {
+            if layer.copy.is_empty() {
                 crate::int8_kernel::matvec(layer.weights, inputs, products);
             } else {
-                crate::int8_kernel::matvec_widened(layer.widened, inputs, products);
+                crate::int8_kernel::matvec_widened(layer.copy, inputs, products);
             }
             let (bias, multiplier) = (layer.bias.as_chunks::<4>().0, layer.multiplier.as_chunks::<4>().0);
             for ((((y, &product), bias), multiplier), &shift) in y.iter_mut().zip(products.iter()).zip(bias).zip(multiplier).zip(layer.shift) {
@@ -556,14 +630,55 @@ mod widened_tests {
             let mut corrupted = words.clone();
             corrupted[(second_layer + 6) / 4] ^= 1 << 16;
             let mut refused = plain.clone();
-            assert_eq!(refused.attach_widened(&blob[..blob.len() - 4]), Err(WidenedError::Length { expected: blob.len(), found: blob.len() - 4 }));
-            assert_eq!(refused.attach_widened(&as_bytes(&shifted)[2..blob.len() + 2]), Err(WidenedError::Misaligned));
-            assert_eq!(refused.attach_widened(as_bytes(&corrupted)), Err(WidenedError::Mismatch { layer: 1, index: 3 }));
+            assert_eq!(refused.attach_widened(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
+            assert_eq!(refused.attach_widened(&as_bytes(&shifted)[2..blob.len() + 2]), Err(WeightsCopyError::Misaligned));
+            assert_eq!(refused.attach_widened(as_bytes(&corrupted)), Err(WeightsCopyError::Mismatch { layer: 1, index: 3 }));
             let f32_bytes = float.encode().unwrap();
-            assert_eq!(Network::from_bytes(&f32_bytes).unwrap().attach_widened(blob), Err(WidenedError::NotInt8));
+            assert_eq!(Network::from_bytes(&f32_bytes).unwrap().attach_widened(blob), Err(WeightsCopyError::Precision { needs: Precision::Int8 }));
             // Nothing was attached by the refusals: still the file's weights.
-            assert!(refused.layers().iter().all(|l| l.widened.is_empty()));
+            assert!(refused.layers().iter().all(|l| l.copy.is_empty()));
         }
+    }
+}
+
+#[cfg(all(test, feature = "alloc"))]
+mod transposed_tests {
+    use super::*;
+    use crate::encode::FloatNetwork;
+    use crate::stand_in::Rng;
+    use alloc::vec::Vec;
+
+    #[test]
+    fn transposed_weights_are_the_columns_and_are_checked_against_the_file() {
+        let sizes = [OBS_LEN * 10, 7, 5, N_ACTIONS];
+        let float = FloatNetwork::stand_in(3, &sizes);
+        let bytes = float.encode().unwrap();
+        let plain = Network::from_bytes(&bytes).unwrap();
+        let blob = plain.transposed_weights().unwrap();
+        // Every layer after the first, input-major: value (i, j) of a part is weight j * d_in + i.
+        let expected: Vec<u8> = float.layers[1..]
+            .iter()
+            .flat_map(|l| (0..l.d_in).flat_map(move |i| (0..l.d_out).flat_map(move |j| l.weights[j * l.d_in + i].to_le_bytes())))
+            .collect();
+        assert_eq!(blob, expected);
+        let mut transposed = plain.clone();
+        transposed.attach_transposed(&blob).unwrap();
+        let mut rng = Rng::new(5);
+        for _ in 0..20 {
+            let input = float.stand_in_input(&mut rng);
+            assert_eq!(transposed.q_values(&input).unwrap().map(f32::to_bits), plain.q_values(&input).unwrap().map(f32::to_bits));
+        }
+
+        let mut corrupted = blob.clone();
+        corrupted[4 * 7 * 5 + 4 * 3 + 1] ^= 1;
+        let mut refused = plain.clone();
+        assert_eq!(refused.attach_transposed(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
+        assert_eq!(refused.attach_transposed(&corrupted), Err(WeightsCopyError::Mismatch { layer: 2, index: 3 }));
+        let int8_bytes = float.quantise(&[float.stand_in_input(&mut rng)]).unwrap();
+        assert_eq!(Network::from_bytes(&int8_bytes).unwrap().attach_transposed(&blob), Err(WeightsCopyError::Precision { needs: Precision::F32 }));
+        assert_eq!(plain.widened_weights(), Err(WeightsCopyError::Precision { needs: Precision::Int8 }));
+        // Nothing was attached by the refusals: still the file's weights.
+        assert!(refused.layers().iter().all(|l| l.copy.is_empty()));
     }
 }
 

@@ -132,6 +132,61 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// With the transposed weights attached, every Q-value keeps its bits. The hidden biases are
+    /// pushed down so that most ReLU outputs are zero and the column kernel runs.
+    #[test]
+    fn transposed_weights_give_the_same_bits(seed in 0u64..10_000, hidden in proptest::collection::vec(1usize..=200, 1..4), bias_shift in 0.0f32..2.0) {
+        let mut sizes = vec![OBS_LEN * 2];
+        sizes.extend(hidden);
+        sizes.push(N_ACTIONS);
+        let mut net = random_network(seed, &sizes);
+        let hidden_layers = net.layers.len() - 1;
+        for layer in &mut net.layers[..hidden_layers] {
+            layer.bias.iter_mut().for_each(|b| *b -= bias_shift);
+        }
+        let bytes = net.encode().unwrap();
+        let blob = Network::from_bytes(&bytes).unwrap().transposed_weights().unwrap();
+        let rows = Network::from_bytes(&bytes).unwrap();
+        let mut columns = rows.clone();
+        columns.attach_transposed(&blob).unwrap();
+        let mut rng = Rng::new(seed ^ 0x5eed);
+        for _ in 0..20 {
+            let input = random_input(&mut rng, &net);
+            let (a, b) = (rows.q_values(&input).unwrap(), columns.q_values(&input).unwrap());
+            prop_assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "sizes {:?}", sizes);
+        }
+    }
+}
+
+/// The shipped policy on its golden file's simulated observations (80-97% of the hidden inputs
+/// are zero): with the transposed weights attached, the Q-values the golden file recorded, bit
+/// for bit.
+#[test]
+fn shipped_policy_with_transposed_weights_replays_its_golden_file() {
+    let read = |name: &str| std::fs::read(format!("{}/../host-trainer/policies/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let (weights, golden) = (read("default.postcard"), read("default.golden"));
+    let golden = policy_core::golden::Golden::from_bytes(&golden).unwrap();
+    golden.check_weights(&weights).unwrap();
+    let blob = Network::from_bytes(&weights).unwrap().transposed_weights().unwrap();
+    let mut network = Network::from_bytes(&weights).unwrap();
+    network.attach_transposed(&blob).unwrap();
+    let mut policy: Policy = Policy::new(network).unwrap();
+    let mut steps = 0;
+    for step in golden.steps() {
+        if step.episode_start {
+            policy.reset();
+        }
+        assert_eq!(policy.act(&step.observation), step.action, "step {steps}");
+        let q = policy.network().q_values(policy.stack().input()).unwrap();
+        assert_eq!(q.map(f32::to_bits), step.q_values.map(f32::to_bits), "step {steps}");
+        steps += 1;
+    }
+    assert!(steps > 100, "{steps} golden steps");
+}
+
 #[test]
 fn policy_refuses_non_finite_observations() {
     let bytes = paper_network(2).encode().unwrap();
