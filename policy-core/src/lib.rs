@@ -28,7 +28,7 @@ pub use action::{ACTION_TABLE, Action, N_ACTIONS, TRACK_SPEED_RAD_S, TrackComman
 pub use encode::{DenseLayer, FloatNetwork, QuantiseError};
 pub use nalgebra;
 pub use mirror::Symmetry;
-pub use network::{InputLengthError, Network, WidenedError};
+pub use network::{InputLengthError, Network, WeightsCopyError, WidenedError};
 pub use observation::{OBS_LEN, Observation};
 pub use policy::Policy;
 pub use stack::{INPUT_LEN, STACK_LEN, StateStack};
