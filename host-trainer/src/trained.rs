@@ -36,14 +36,19 @@ pub struct PolicyFile {
 
 impl PolicyFile {
     /// Reads and validates `path` (weights and the stack length the policy needs). The bytes
-    /// are kept until the process exits (one file per command), which gives the borrowing
+    /// (and an f32 network's transposed copy) are kept until the process exits (one file per command), which gives the borrowing
     /// `Network` its `'static` lifetime so controllers for parallel episodes can share it.
     pub fn load(path: &Path) -> Result<Self, TrainedPolicyError> {
         let shown = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|source| TrainedPolicyError::Read { path: shown.clone(), source })?;
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         let invalid = |source| TrainedPolicyError::Invalid { path: shown.clone(), source };
-        let network = Network::from_bytes(bytes).map_err(invalid)?;
+        let mut network = Network::from_bytes(bytes).map_err(invalid)?;
+        // f32 only: the same bits, faster (hidden layers skip the weights of zero ReLU outputs).
+        if let Ok(transposed) = network.transposed_weights() {
+            let transposed: &'static [u8] = Box::leak(transposed.into_boxed_slice());
+            network.attach_transposed(transposed).expect("the copy was built from this network");
+        }
         Policy::<STACK_LEN>::new(network.clone()).map_err(invalid)?;
         Ok(Self { network, path: path.to_path_buf() })
     }
