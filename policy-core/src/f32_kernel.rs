@@ -67,6 +67,9 @@ pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
 /// under round-to-nearest, so adding ±0.0 never changes it, and the bits stay the same.
 /// Separate multiply and add (Rust never fuses them); vectorised over the outputs.
 /// Panics unless `columns` holds those columns and `x.len()`, `out.len()` are at most `MAX_WIDTH`.
+// Never inlined: its 16 KB of partial sums must not enlarge the stack frame of callers that never
+// take this path (the firmware, which attaches no columns).
+#[inline(never)]
 pub fn matvec_columns(columns: &[u8], x: &[f32], out: &mut [f32]) {
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     if x86::has_avx512() {

@@ -14,16 +14,30 @@ use crate::observation::OBS_LEN;
 /// p, as indices into [`crate::Observation::to_array`].
 pub const MIRRORED_FIELDS: [usize; 7] = [1, 4, 6, 8, 9, 11, 12];
 
+/// +1 or -1 per observation field: the field's value in the mirror is its value times this.
+const MIRROR_SIGN: [f32; OBS_LEN] = {
+    let mut sign = [1.0; OBS_LEN];
+    let mut k = 0;
+    while k < MIRRORED_FIELDS.len() {
+        sign[MIRRORED_FIELDS[k]] = -1.0;
+        k += 1;
+    }
+    sign
+};
+
 /// Index of p (`entry_p_m`) in [`crate::Observation::to_array`].
 pub const ENTRY_P_FIELD: usize = 12;
 
 /// A stack of raw observations (oldest to newest) seen in the mirror, in place.
 pub fn mirror_stack(stack: &mut [f32]) {
-    for frame in stack.chunks_exact_mut(OBS_LEN) {
-        for &k in &MIRRORED_FIELDS {
-            frame[k] = -frame[k];
-        }
+    for (i, value) in stack.iter_mut().enumerate() {
+        *value = mirror_input(i, *value);
     }
+}
+
+/// Network input `i` of a stack (raw value `value`) seen in the mirror; exact (a sign change).
+pub fn mirror_input(i: usize, value: f32) -> f32 {
+    value * MIRROR_SIGN[i % OBS_LEN]
 }
 
 /// Per-action values seen in the mirror: entry `a` is `values[a.mirrored()]`.

@@ -3,7 +3,7 @@
 use core::fmt;
 
 use crate::action::{Action, N_ACTIONS};
-use crate::mirror::{Symmetry, mirror_actions, mirror_stack};
+use crate::mirror::{Symmetry, mirror_actions, mirror_input};
 use crate::observation::OBS_LEN;
 use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at, i64_at};
 
@@ -380,16 +380,12 @@ impl<'a> Network<'a> {
     }
 
     /// `forward` on `input` as this network takes it: a [`Symmetry::Mirror`] network is fed the
-    /// mirror image of an input from the half it did not learn, and its outputs are mirrored back.
-    fn seen<T: Copy>(&self, input: &[f32], forward: fn(&Self, &[f32]) -> [T; N_ACTIONS]) -> [T; N_ACTIONS] {
-        if !self.symmetry.mirrors(input) {
-            return forward(self, input);
-        }
-        let mut image = [0.0f32; MAX_WIDTH];
-        let image = &mut image[..input.len()];
-        image.copy_from_slice(input);
-        mirror_stack(image);
-        mirror_actions(forward(self, image))
+    /// mirror image of an input from the half it did not learn (the forward pass mirrors while
+    /// it normalises, so there is no copy), and its outputs are mirrored back.
+    fn seen<T: Copy>(&self, input: &[f32], forward: fn(&Self, &[f32], bool) -> [T; N_ACTIONS]) -> [T; N_ACTIONS] {
+        let mirrored = self.symmetry.mirrors(input);
+        let q = forward(self, input, mirrored);
+        if mirrored { mirror_actions(q) } else { q }
     }
 
     fn check_input(&self, input: &[f32]) -> Result<(), InputLengthError> {
@@ -397,16 +393,18 @@ impl<'a> Network<'a> {
         if input.len() == expected { Ok(()) } else { Err(InputLengthError { expected, found: input.len() }) }
     }
 
-    fn normalised(&self, input: &[f32], i: usize) -> f32 {
+    /// Input `i` normalised, seen in the mirror if `mirrored`.
+    fn normalised(&self, input: &[f32], i: usize, mirrored: bool) -> f32 {
         let (offset, scale) = self.normalisation(i);
-        (input[i] - offset) * scale
+        let raw = if mirrored { mirror_input(i, input[i]) } else { input[i] };
+        (raw - offset) * scale
     }
 
-    fn forward_f32(&self, input: &[f32]) -> [f32; N_ACTIONS] {
+    fn forward_f32(&self, input: &[f32], mirrored: bool) -> [f32; N_ACTIONS] {
         let mut a = [0.0f32; MAX_WIDTH];
         let mut b = [0.0f32; MAX_WIDTH];
         for (i, x) in a[..input.len()].iter_mut().enumerate() {
-            *x = self.normalised(input, i);
+            *x = self.normalised(input, i, mirrored);
         }
         // Each layer reads `x` and writes `y`; swapping the references, not the arrays.
         let (mut x, mut y) = (&mut a, &mut b);
@@ -435,12 +433,12 @@ impl<'a> Network<'a> {
         q
     }
 
-    fn forward_int8(&self, input: &[f32]) -> [i64; N_ACTIONS] {
+    fn forward_int8(&self, input: &[f32], mirrored: bool) -> [i64; N_ACTIONS] {
         // 16-bit activations: inputs -32767..=32767, ReLU outputs 0..=32767.
         let (mut a, mut b) = (Activations([0; MAX_WIDTH]), Activations([0; MAX_WIDTH]));
         let (mut x, mut y) = (&mut a.0, &mut b.0);
         for (i, v) in x[..input.len()].iter_mut().enumerate() {
-            *v = quantise_input(self.normalised(input, i) * self.input_quant_scale);
+            *v = quantise_input(self.normalised(input, i, mirrored) * self.input_quant_scale);
         }
         let (output, hidden) = self.layers.split_last().expect("validated: at least one layer");
         // Overwritten by every layer: zeroed once.
