@@ -283,17 +283,17 @@ impl<'a> Network<'a> {
 
     #[cfg(feature = "alloc")]
     fn weights_copy(&self, copy: WeightsCopy) -> Result<alloc::vec::Vec<u8>, WeightsCopyError> {
-        if self.precision != copy.precision() {
-            return Err(WeightsCopyError::Precision { needs: copy.precision() });
-        }
+        self.check_copy_precision(copy)?;
         let layers = &self.layers[copy.layers(self.layers.len())];
         Ok(layers.iter().flat_map(|layer| (0..copy.part_len(layer) / 4).flat_map(move |w| copy.word(layer, w))).collect())
     }
 
+    fn check_copy_precision(&self, copy: WeightsCopy) -> Result<(), WeightsCopyError> {
+        if self.precision == copy.precision() { Ok(()) } else { Err(WeightsCopyError::Precision { needs: copy.precision() }) }
+    }
+
     fn attach_copy(&mut self, copy: WeightsCopy, blob: &'a [u8]) -> Result<(), WeightsCopyError> {
-        if self.precision != copy.precision() {
-            return Err(WeightsCopyError::Precision { needs: copy.precision() });
-        }
+        self.check_copy_precision(copy)?;
         let copied = copy.layers(self.layers.len());
         let expected = self.layers[copied.clone()].iter().map(|layer| copy.part_len(layer)).sum();
         if blob.len() != expected {
@@ -326,11 +326,12 @@ impl<'a> Network<'a> {
         self.precision
     }
 
-    /// How many stacked observations the network expects.
+    /// Which inputs the network learned (see [`Symmetry`]).
     pub fn symmetry(&self) -> Symmetry {
         self.symmetry
     }
 
+    /// How many stacked observations the network expects.
     pub fn stack_len(&self) -> usize {
         self.stack_len
     }
