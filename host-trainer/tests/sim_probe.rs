@@ -31,7 +31,12 @@ fn probe_script() {
     let mut env = Env::new(scenario).expect("scenario");
     let mut c = OpenLoop::parse(&script).expect("script");
     c.reset();
-    let mut obs = env.reset(0, Start::EntryP(p));
+    // PROBE_SEED replays a seeded D3 start (as forward_successes lists them) instead of PROBE_P.
+    let start = match std::env::var("PROBE_SEED") {
+        Ok(seed) => (seed.parse().expect("seed"), Start::Segment(Segment::D3)),
+        Err(_) => (0, Start::EntryP(p)),
+    };
+    let mut obs = env.reset(start.0, start.1);
     let s0 = env.sphere_position_m();
     println!("start: robot x {:.3} z {:.3} pitch {:.3}; sphere {:.3} {:.3} {:.3}", obs.x_m, obs.z_m, obs.pitch_rad, s0[0], s0[1], s0[2]);
     loop {
@@ -54,83 +59,51 @@ fn probe_script() {
     }
 }
 
-/// Grid search over the model parameters that decide "over or around" (PLATFORM.md section 4):
-/// belly gap, centre of mass, belly friction, rolling resistance. For each variant: how often
-/// forward-only reaches the goal from D3 starts, and how often turn-then-drive scripts reach it
-/// going over. PROBE_GAPS, PROBE_COMS, PROBE_BELLIES, PROBE_DAMPINGS: comma-separated values.
+/// A variant of the default scenario from "section.key=value" pairs joined by ','.
+fn variant(overrides: &str) -> Scenario {
+    let mut sections: std::collections::BTreeMap<&str, Vec<&str>> = Default::default();
+    for pair in overrides.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let (section, key_value) = pair.split_once('.').expect("section.key=value");
+        sections.entry(section).or_default().push(key_value);
+    }
+    let text: String = sections.iter().map(|(section, lines)| format!("[{section}]\n{}\n", lines.join("\n"))).collect();
+    toml::from_str(&text).expect("variant")
+}
+
+/// Which model variants (PROBE_VARIANTS: ';'-separated, each as [`variant`] reads it; empty is
+/// the default) make straight driving fail from D3 and still let turn-then-drive go over: for
+/// each, forward-only's goal count over PROBE_N seeded D3 starts (seeded like sim_fidelity, for
+/// each of PROBE_SEEDS) and how many of the PROBE_SCRIPTS x 5 D3 p reach the goal going over.
 #[test]
 #[ignore = "tuning search, prints only"]
-fn search_over_or_around() {
+fn variant_search() {
+    use host_trainer::baseline::Baseline;
+    use host_trainer::eval::run_episodes;
     use rayon::prelude::*;
-    let list = |name: &str, default: &str| -> Vec<f32> {
-        std::env::var(name).unwrap_or_else(|_| default.into()).split(',').map(|v| v.trim().parse().expect("number")).collect()
-    };
-    let (gaps, coms, bellies, dampings) =
-        (list("PROBE_GAPS", "0.03,0.035,0.04"), list("PROBE_COMS", "0.0,0.03,0.05"), list("PROBE_BELLIES", "0.3,0.6,0.85"), list("PROBE_DAMPINGS", "1,3,6"));
-    let forward_ps = [-0.012f32, -0.009, -0.006, -0.003, 0.001, 0.003, 0.006, 0.009, 0.012];
-    let climb_ps = [0.0f32, 0.006];
+    let n: u32 = std::env::var("PROBE_N").ok().and_then(|s| s.parse().ok()).unwrap_or(200);
+    let seeds: Vec<u64> = std::env::var("PROBE_SEEDS").unwrap_or_else(|_| "2024".into()).split(',').map(|v| v.parse().expect("seed")).collect();
+    let variants: Vec<String> = std::env::var("PROBE_VARIANTS").unwrap_or_default().split(';').map(str::to_string).collect();
     let scripts: Vec<String> = std::env::var("PROBE_SCRIPTS")
-        .unwrap_or_else(|_| "3x4,7x40,0x200;3x8,7x40,0x200;3x12,7x40,0x200;3x8,0x200;3x12,0x200;3x16,0x200".into())
+        .unwrap_or_else(|_| "3x4,7x10,0x186;3x8,7x10,0x182;7x8,0x192;8x5,0x195;3x8,7x40,0x150".into())
         .split(';')
         .map(str::to_string)
         .collect();
-    let com_zs = list("PROBE_COM_ZS", "-0.067");
-    let mut variants = Vec::new();
-    for &g in &gaps {
-        for &c in &coms {
-            for &b in &bellies {
-                for &d in &dampings {
-                    for &z in &com_zs {
-                        variants.push((g, c, b, d, z));
-                    }
-                }
-            }
-        }
-    }
-    let lines: Vec<String> = variants
-        .par_iter()
-        .map(|&(gap, com, belly, damping, com_z)| {
-            let mut s = Scenario::default();
-            s.robot.com_z_m = com_z;
-            s.robot.belly_gap_m = gap;
-            s.robot.com_x_m = com;
-            s.robot.belly_friction = belly;
-            s.sphere.rolling_damping_per_s = damping;
-            if let Ok(f) = std::env::var("PROBE_SPHERE_FRICTION") {
-                s.sphere.friction = f.parse().expect("number");
-            }
-            let Ok(mut env) = Env::new(s) else { return format!("gap {gap} com {com} belly {belly} damp {damping}: no start") };
-            let mut run = |script: &str, p: f32| {
-                let mut c = OpenLoop::parse(script).unwrap();
-                let mut obs = env.reset(0, Start::EntryP(p));
-                loop {
-                    let r = env.step(c.act(&obs));
-                    obs = r.observation;
-                    if r.done {
-                        return (r.info.reached_goal(), r.info.went_over);
-                    }
-                }
-            };
-            let forward_goals = forward_ps.iter().filter(|&&p| run("0x200", p).0).count();
-            let mut over = 0;
-            let mut around = 0;
-            let mut best = Vec::new();
-            for sc in &scripts {
-                let results: Vec<(bool, bool)> = climb_ps.iter().map(|&p| run(sc, p)).collect();
-                over += results.iter().filter(|r| r.0 && r.1).count();
-                around += results.iter().filter(|r| r.0 && !r.1).count();
-                if results.iter().any(|r| r.0 && r.1) {
-                    best.push(sc.as_str());
-                }
-            }
-            format!(
-                "gap {gap} com {com:+} com_z {com_z} belly {belly} damp {damping}: forward goals {forward_goals}/{} | climbs over {over} around {around} of {} | over at some p: {}",
-                forward_ps.len(), scripts.len() * climb_ps.len(), best.join(" ")
-            )
-        })
-        .collect();
-    for l in lines {
-        println!("{l}");
+    let factory = |_: Segment, seed: u64| Baseline::Forward.controller(seed);
+    for overrides in &variants {
+        let scenario = variant(overrides);
+        let goals: Vec<usize> = seeds
+            .iter()
+            .map(|&seed| run_episodes(&scenario, &[Segment::D3], n, seed, &factory).expect("scenario").iter().filter(|o| o.reached_goal()).count())
+            .collect();
+        let jobs: Vec<(&String, f32)> = scripts.iter().flat_map(|sc| [-0.012f32, -0.006, 0.0, 0.006, 0.012].map(move |p| (sc, p))).collect();
+        let over = jobs
+            .par_iter()
+            .filter(|(sc, p)| {
+                let o = run_script(&scenario, sc, Segment::D3, 0, Start::EntryP(*p));
+                o.reached_goal() && o.went_over
+            })
+            .count();
+        println!("[{overrides}] forward D3 goals {goals:?} of {n} | climbs over {over}/{}", jobs.len());
     }
 }
 
@@ -198,4 +171,29 @@ fn climb_search() {
     for w in wins {
         println!("  {w}");
     }
+}
+
+/// Forward-only over PROBE_N D3 starts seeded like sim_fidelity (PROBE_SEED, default 2024): each
+/// start that reaches the goal, with its p, steps, whether it went over and its largest roll.
+#[test]
+#[ignore = "tuning statistics, prints only"]
+fn forward_successes() {
+    use host_trainer::baseline::Baseline;
+    use host_trainer::eval::run_episodes;
+    let n: u32 = std::env::var("PROBE_N").ok().and_then(|s| s.parse().ok()).unwrap_or(200);
+    let seed: u64 = std::env::var("PROBE_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(2024);
+    let scenario = probe_scenario();
+    let factory = |_: Segment, seed: u64| Baseline::Forward.controller(seed);
+    let outcomes = run_episodes(&scenario, &[Segment::D3], n, seed, &factory).expect("scenario");
+    let mut ps: Vec<(f32, &EpisodeOutcome)> = outcomes.iter().filter(|o| o.reached_goal()).map(|o| (o.entry_p_m, o)).collect();
+    ps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    println!("forward D3: goal {}/{n}", ps.len());
+    for (p, o) in ps {
+        println!("  p {p:+.4} seed {} steps {} over {}", o.seed, o.steps, o.went_over);
+    }
+    let mut ends: std::collections::BTreeMap<String, u32> = Default::default();
+    for o in &outcomes {
+        *ends.entry(format!("{:?}", o.end)).or_default() += 1;
+    }
+    println!("ends {ends:?}");
 }

@@ -35,6 +35,12 @@ pub fn mirror_stack(stack: &mut [f32]) {
     }
 }
 
+/// Per-field signs of a stack seen as it is (all +1) or in the mirror.
+pub fn input_signs(mirrored: bool) -> &'static [f32; OBS_LEN] {
+    const UNCHANGED: [f32; OBS_LEN] = [1.0; OBS_LEN];
+    if mirrored { &MIRROR_SIGN } else { &UNCHANGED }
+}
+
 /// Network input `i` of a stack (raw value `value`) seen in the mirror; exact (a sign change).
 pub fn mirror_input(i: usize, value: f32) -> f32 {
     value * MIRROR_SIGN[i % OBS_LEN]

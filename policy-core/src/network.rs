@@ -3,7 +3,7 @@
 use core::fmt;
 
 use crate::action::{Action, N_ACTIONS};
-use crate::mirror::{Symmetry, mirror_actions, mirror_input};
+use crate::mirror::{Symmetry, input_signs, mirror_actions};
 use crate::observation::OBS_LEN;
 use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, WeightsError, f32_at, i32_at, i64_at};
 
@@ -394,18 +394,20 @@ impl<'a> Network<'a> {
         if input.len() == expected { Ok(()) } else { Err(InputLengthError { expected, found: input.len() }) }
     }
 
-    /// Input `i` normalised, seen in the mirror if `mirrored`.
-    fn normalised(&self, input: &[f32], i: usize, mirrored: bool) -> f32 {
-        let (offset, scale) = self.normalisation(i);
-        let raw = if mirrored { mirror_input(i, input[i]) } else { input[i] };
-        (raw - offset) * scale
+    /// The inputs normalised in order, seen in the mirror if `mirrored`: a sign per field cycled
+    /// over the stack, so no branch or division per input (Cortex-M0 has no divide instruction).
+    fn normalised<'i>(&'i self, input: &'i [f32], mirrored: bool) -> impl Iterator<Item = f32> + 'i {
+        input.iter().zip(input_signs(mirrored).iter().cycle()).enumerate().map(move |(i, (raw, sign))| {
+            let (offset, scale) = self.normalisation(i);
+            (raw * sign - offset) * scale
+        })
     }
 
     fn forward_f32(&self, input: &[f32], mirrored: bool) -> [f32; N_ACTIONS] {
         let mut a = [0.0f32; MAX_WIDTH];
         let mut b = [0.0f32; MAX_WIDTH];
-        for (i, x) in a[..input.len()].iter_mut().enumerate() {
-            *x = self.normalised(input, i, mirrored);
+        for (x, value) in a.iter_mut().zip(self.normalised(input, mirrored)) {
+            *x = value;
         }
         // Each layer reads `x` and writes `y`; swapping the references, not the arrays.
         let (mut x, mut y) = (&mut a, &mut b);
@@ -438,8 +440,8 @@ impl<'a> Network<'a> {
         // 16-bit activations: inputs -32767..=32767, ReLU outputs 0..=32767.
         let (mut a, mut b) = (Activations([0; MAX_WIDTH]), Activations([0; MAX_WIDTH]));
         let (mut x, mut y) = (&mut a.0, &mut b.0);
-        for (i, v) in x[..input.len()].iter_mut().enumerate() {
-            *v = quantise_input(self.normalised(input, i, mirrored) * self.input_quant_scale);
+        for (x, value) in x.iter_mut().zip(self.normalised(input, mirrored)) {
+            *x = quantise_input(value * self.input_quant_scale);
         }
         let (output, hidden) = self.layers.split_last().expect("validated: at least one layer");
         // Overwritten by every layer: zeroed once.
