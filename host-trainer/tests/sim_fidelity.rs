@@ -20,11 +20,12 @@ use serde_json::{Value, json};
 /// episodes and keeps the suite's simulated time to minutes.
 const EPISODES_PER_SEGMENT: u32 = 40;
 const SEED: u64 = 2024;
-/// Turn-then-drive scripts the probe's search (tests/sim_probe.rs) found going over: spin (3) or
-/// pivot (8, 5) briefly so the sphere moves off the belly's centre line and the robot tilts onto
-/// one track, then drive. The outcome is sensitive to rounding (it differs between builds with
-/// and without FMA), so the test searches these over a few D3 starts and needs one climb over.
-const CLIMB_SCRIPTS: [&str; 5] = ["3x4,7x10,0x186", "3x8,7x10,0x182", "7x8,0x192", "8x5,0x195", "3x8,7x40,0x150"];
+/// Drive-turn-drive scripts the probe's search (`sim_probe climb_search`, PROBE_LEADS=20) found
+/// going over: drive onto the sphere (2 s), spin (3) or pivot (5, 7) briefly so the sphere moves
+/// off the belly's centre line and the robot tilts onto one track, then drive. The outcome is
+/// sensitive to rounding (it differs between builds with and without FMA), so the test tries these
+/// over a few D3 starts and needs one climb over.
+const CLIMB_SCRIPTS: [&str; 5] = ["0x20,3x4,0x176", "0x20,3x4,7x10,0x166", "0x20,5x8,7x10,0x162", "0x20,7x8,5x10,0x162", "0x20,7x4,5x10,0x166"];
 /// D3 starts the climb scripts are tried from (D3 is [-0.012, 0.012] m).
 const CLIMB_P_M: [f32; 5] = [-0.012, -0.006, 0.0, 0.006, 0.012];
 
@@ -71,15 +72,12 @@ fn forward_only_mostly_fails() {
 }
 
 /// The paper's figure: straight driving fails from D3. Measured over 200 D3 starts (40 resolve
-/// a 5% rate too coarsely) and recorded with the target; the target (<= 5%) is not met by this
-/// model (6-9%, most of the rest by tipping onto one track after the rear tracks slipped), so
-/// the assertion guards against the model sliding back to where it was before the lower centre
-/// of mass (20-33%).
+/// a 5% rate too coarsely) and recorded with the target in sim.json. The few that get over do it
+/// by chance: the robot yaws while it rocks on the sphere until it tips onto one track.
 #[test]
 fn forward_only_fails_in_d3() {
     const D3_EPISODES: u32 = 200;
     const TARGET: f64 = 0.05;
-    const REGRESSION_BOUND: f64 = 0.15;
     let reached = baseline_report(Baseline::Forward, &[Segment::D3], D3_EPISODES).segments[0].reached;
     let d3_rate = rate(reached, D3_EPISODES);
     println!("forward-only reached the goal in {reached}/{D3_EPISODES} D3 starts");
@@ -87,7 +85,7 @@ fn forward_only_fails_in_d3() {
         "forward_d3",
         json!({"episodes": D3_EPISODES, "reached": reached, "rate": d3_rate, "target_max_rate": TARGET, "target_met": d3_rate <= TARGET}),
     );
-    assert!(d3_rate <= REGRESSION_BOUND, "forward-only reached the goal in {reached}/{D3_EPISODES} D3 starts (> {REGRESSION_BOUND})");
+    assert!(d3_rate <= TARGET, "forward-only reached the goal in {reached}/{D3_EPISODES} D3 starts (> {TARGET})");
 }
 
 #[test]

@@ -84,7 +84,7 @@ fn variant_search() {
     let seeds: Vec<u64> = std::env::var("PROBE_SEEDS").unwrap_or_else(|_| "2024".into()).split(',').map(|v| v.parse().expect("seed")).collect();
     let variants: Vec<String> = std::env::var("PROBE_VARIANTS").unwrap_or_default().split(';').map(str::to_string).collect();
     let scripts: Vec<String> = std::env::var("PROBE_SCRIPTS")
-        .unwrap_or_else(|_| "3x4,7x10,0x186;3x8,7x10,0x182;7x8,0x192;8x5,0x195;3x8,7x40,0x150".into())
+        .unwrap_or_else(|_| "0x20,3x4,0x176;0x20,3x4,7x10,0x166;0x20,5x8,7x10,0x162;0x20,7x8,5x10,0x162;0x20,7x4,5x10,0x166".into())
         .split(';')
         .map(str::to_string)
         .collect();
@@ -132,7 +132,8 @@ fn segment_rates() {
 }
 
 /// For PROBE_SCENARIO (or the default): forward-only's goal rate over PROBE_N seeded D3 starts,
-/// and which two-phase scripts (turn action x n1, drive action x n2, then forward) reach the goal
+/// and which two-phase scripts (turn action x n1, drive action x n2, then forward; after PROBE_LEADS
+/// forward steps) reach the goal
 /// going over from PROBE_PS (comma-separated p values, default 0 and 0.006).
 #[test]
 #[ignore = "tuning search, prints only"]
@@ -146,15 +147,19 @@ fn climb_search() {
         (0..n).into_par_iter().map(|seed| run_script(&scenario, "0x200", Segment::D3, seed, Start::Segment(Segment::D3))).collect();
     let successes: Vec<u32> = forward.iter().filter(|o| o.reached_goal()).map(|o| o.steps).collect();
     println!("forward D3: goal {}/{n}, steps of the successes {successes:?}", successes.len());
+    // PROBE_LEADS: forward steps before the turn (comma-separated, default 0).
+    let leads: Vec<u32> = std::env::var("PROBE_LEADS").unwrap_or_else(|_| "0".into()).split(',').map(|v| v.trim().parse().expect("steps")).collect();
     let mut scripts = Vec::new();
-    for turn in [3, 4, 5, 6, 7, 8] {
-        for n1 in [4, 8, 12, 16, 24] {
-            for drive in [0, 4, 5, 7, 8] {
-                for n2 in [0, 10, 20, 40, 80] {
-                    if (drive == 0) != (n2 == 0) {
-                        continue;
+    for lead in leads.iter().map(|&n| if n == 0 { String::new() } else { format!("0x{n},") }) {
+        for turn in [3, 4, 5, 6, 7, 8] {
+            for n1 in [4, 8, 12, 16, 24] {
+                for drive in [0, 4, 5, 7, 8] {
+                    for n2 in [0, 10, 20, 40, 80] {
+                        if (drive == 0) != (n2 == 0) {
+                            continue;
+                        }
+                        scripts.push(if n2 == 0 { format!("{lead}{turn}x{n1},0x200") } else { format!("{lead}{turn}x{n1},{drive}x{n2},0x200") });
                     }
-                    scripts.push(if n2 == 0 { format!("{turn}x{n1},0x200") } else { format!("{turn}x{n1},{drive}x{n2},0x200") });
                 }
             }
         }

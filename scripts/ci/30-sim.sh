@@ -24,7 +24,7 @@ for s in doc["segments"]:
     assert s["episodes"] == 4 and 0 <= s["went_over"] <= s["episodes"] and 0 <= s["reached"] <= s["episodes"], s
 PY
 run replay --baseline forward --segment D3 --seed 1 --out "$out/replay-forward"
-run replay --script 3x4,7x10,0x186 --entry-p 0 --out "$out/replay-climb"
+run replay --script 0x20,5x8,7x10,0x162 --entry-p 0 --out "$out/replay-climb"
 for f in trajectory.csv top_view.png side_view.png actions.png; do
     test -s "$out/replay-forward/$f" && test -s "$out/replay-climb/$f"
 done
