@@ -181,7 +181,7 @@ impl<'a> Network<'a> {
             if !value.is_finite() {
                 return Err(WeightsError::NonFinite { layer: None, field, index: 0 });
             }
-            if !(value > 0.0) {
+            if value <= 0.0 {
                 return Err(WeightsError::BadQuantisation { layer: None, field, index: 0 });
             }
         }

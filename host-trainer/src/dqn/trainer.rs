@@ -248,13 +248,13 @@ impl Trainer {
             self.run.records.push(record);
             self.run.episode += 1;
             let e = self.run.episode;
-            if e % c.target_sync_episodes == 0 {
+            if e.is_multiple_of(c.target_sync_episodes) {
                 self.agent.sync_target();
             }
-            if c.select_every_episodes > 0 && e % c.select_every_episodes == 0 && self.run.normaliser.is_some() {
+            if c.select_every_episodes > 0 && e.is_multiple_of(c.select_every_episodes) && self.run.normaliser.is_some() {
                 self.select()?;
             }
-            if e % c.checkpoint_every_episodes == 0 {
+            if e.is_multiple_of(c.checkpoint_every_episodes) {
                 self.run.wall_s = wall_before + started.elapsed().as_secs_f64();
                 self.checkpoint()?;
             }
@@ -262,7 +262,7 @@ impl Trainer {
                 let (avg, success) = recent_summary(&self.run.records);
                 let status = format!("avg100 reward {avg:7.1} | goal {:5.1}% | updates {}", success * 100.0, self.agent.updates());
                 bar.set_position(e);
-                if bar.is_hidden() && e % LOG_EVERY_EPISODES == 0 {
+                if bar.is_hidden() && e.is_multiple_of(LOG_EVERY_EPISODES) {
                     eprintln!("episode {e}/{}: {status} | {:.0} s", c.episodes, wall_before + started.elapsed().as_secs_f64());
                 }
                 bar.set_message(status);
