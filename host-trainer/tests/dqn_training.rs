@@ -9,7 +9,7 @@ use host_trainer::eval::{Controller, episode_seed, run_episode};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::TrainedController;
 use policy_core::mirror::ENTRY_P_FIELD;
-use policy_core::{Network, OBS_LEN, Symmetry};
+use policy_core::{FloatNetwork, Network, OBS_LEN, STACK_LEN, Symmetry};
 
 fn scratch_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("dqn-test-{name}-{}", std::process::id()));
@@ -108,5 +108,44 @@ fn a_symmetric_run_learns_every_start_as_the_p_le_0_half() {
     assert_eq!(replay.len() as u64, outcome.env_steps);
     let entry_p_m: Vec<f32> = replay.newest_frames(OBS_LEN).map(|frame| frame[ENTRY_P_FIELD]).collect();
     assert!(entry_p_m.iter().all(|&p| p <= 0.0), "a stored state has p > 0");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The network a curriculum starts from: trained on `scenarios/centred-com.toml`.
+fn stage_one_policy() -> PathBuf {
+    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/centred-com.postcard"))
+}
+
+#[test]
+fn a_run_can_start_from_a_policy_file() {
+    let dir = scratch_dir("init-policy");
+    let config = DqnConfig { symmetry: Symmetry::Mirror, init_policy: Some(stage_one_policy()), ..small_config(1) };
+    let trainer = Trainer::new(spec(config, dir.clone(), false)).unwrap();
+    let bytes = std::fs::read(stage_one_policy()).unwrap();
+    let file = FloatNetwork::from_network(&Network::from_bytes(&bytes).unwrap()).unwrap();
+    let started = trainer.agent().export(STACK_LEN);
+    assert_eq!(started.layers, file.layers, "the online network starts with the file's weights, bit for bit");
+    assert_eq!(trainer.agent().export_target(STACK_LEN).layers, file.layers, "and so does the target network");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_policy_file_that_does_not_fit_the_config_is_refused_by_name() {
+    let dir = scratch_dir("init-policy-refused");
+    let refusal = |init: PathBuf, symmetry: Symmetry| {
+        let config = DqnConfig { symmetry, init_policy: Some(init), ..small_config(1) };
+        Trainer::new(spec(config, dir.clone(), false)).err().expect("refused").to_string()
+    };
+    let int8 = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default-int8.postcard"));
+    assert!(refusal(int8, Symmetry::Mirror).contains("int8 file"));
+    assert!(refusal(stage_one_policy(), Symmetry::None).contains("has symmetry Mirror"));
+    let missing = dir.join("missing.postcard");
+    let message = refusal(missing.clone(), Symmetry::Mirror);
+    assert!(message.contains(&missing.display().to_string()), "{message}");
+    let corrupt = dir.join("corrupt.postcard");
+    let mut bytes = std::fs::read(stage_one_policy()).unwrap();
+    bytes[100] ^= 0xff;
+    std::fs::write(&corrupt, bytes).unwrap();
+    assert!(refusal(corrupt, Symmetry::Mirror).starts_with("init_policy"));
     let _ = std::fs::remove_dir_all(dir);
 }

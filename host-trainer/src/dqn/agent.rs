@@ -7,7 +7,7 @@ use burn::nn::loss::HuberLossConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use policy_core::{FloatNetwork, N_ACTIONS, Symmetry};
+use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS, Symmetry};
 
 use super::config::{DqnConfig, LossKind};
 use super::network::{QNetwork, tensor_values};
@@ -94,6 +94,12 @@ impl Agent {
             scratch_states: Vec::new(),
             scratch_next: Vec::new(),
         }
+    }
+
+    /// Both networks start from `layers` (policy-core's layout) instead of the seeded draw.
+    pub fn start_from(&mut self, layers: &[DenseLayer]) {
+        self.online = QNetwork::from_dense_layers(layers, &self.device);
+        self.target = self.online.valid();
     }
 
     pub fn updates(&self) -> u64 {

@@ -1,7 +1,7 @@
 //! DQN hyperparameters, loadable from TOML. The defaults are the paper's (Section IV, Table II)
 //! where it gives a value; the rest are this project's choices, named in `configs/dqn.toml`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use policy_core::Symmetry;
 use serde::{Deserialize, Serialize};
@@ -82,6 +82,10 @@ pub struct DqnConfig {
     pub select_starts_per_segment: u32,
     /// A resumable checkpoint is written every this many episodes.
     pub checkpoint_every_episodes: u64,
+    /// Start from this f32 policy file's weights (a path from the working directory) instead of
+    /// random ones: a network carried over to a changed scenario. Its layer widths, symmetry and
+    /// input normalisation must be this config's.
+    pub init_policy: Option<PathBuf>,
 }
 
 impl Default for DqnConfig {
@@ -113,6 +117,7 @@ impl Default for DqnConfig {
             select_every_episodes: 0,
             select_starts_per_segment: 10,
             checkpoint_every_episodes: 100,
+            init_policy: None,
         }
     }
 }
@@ -181,6 +186,9 @@ impl DqnConfig {
         if self.mirror_augment && self.symmetry == Symmetry::Mirror {
             return fail("mirror_augment", &self.mirror_augment, "has no use with symmetry = \"mirror\": that network never sees the mirrored half");
         }
+        if self.init_policy.is_some() && self.normalisation != NormalisationKind::Physical {
+            return fail("init_policy", &"set", "needs normalisation = \"physical\": a warm-up normalisation would differ from the one the file's weights learned with");
+        }
         if self.warmup_steps < self.batch_size as u64 {
             return fail("warmup_steps", &self.warmup_steps, "must be at least batch_size (the first batch comes from it)");
         }
@@ -240,6 +248,8 @@ mod tests {
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "batch_size", .. })));
         let c = DqnConfig { mirror_augment: true, symmetry: Symmetry::Mirror, ..DqnConfig::default() };
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "mirror_augment", .. })));
+        let c = DqnConfig { init_policy: Some("policy.postcard".into()), normalisation: NormalisationKind::Warmup, ..DqnConfig::default() };
+        assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "init_policy", .. })));
         let c: DqnConfig = toml::from_str("symmetry = \"mirror\"").unwrap();
         assert_eq!(c.symmetry, Symmetry::Mirror);
     }

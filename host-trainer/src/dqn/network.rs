@@ -1,8 +1,8 @@
 //! The Q-network in burn, and its export to policy-core's f32 network.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::{Device, Tensor, activation::relu};
+use burn::tensor::{Device, Tensor, TensorData, activation::relu};
 use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS, Symmetry};
 
 use super::normalise::Normaliser;
@@ -31,6 +31,21 @@ impl QNetwork {
         let network = Self::new(d_in, hidden_layers, device);
         let _ = network.forward(Tensor::zeros([1, d_in], device));
         network
+    }
+
+    /// A network holding `layers` (policy-core's layout): the inverse of [`QNetwork::dense_layers`].
+    pub fn from_dense_layers(layers: &[DenseLayer], device: &Device) -> Self {
+        let layers = layers
+            .iter()
+            .map(|l| {
+                let weight: Vec<f32> = (0..l.d_in).flat_map(|i| (0..l.d_out).map(move |j| l.weights[j * l.d_in + i])).collect();
+                Linear {
+                    weight: Param::from_data(TensorData::new(weight, [l.d_in, l.d_out]), device),
+                    bias: Some(Param::from_data(TensorData::new(l.bias.clone(), [l.d_out]), device)),
+                }
+            })
+            .collect();
+        Self { layers }
     }
 
     pub fn d_in(&self) -> usize {

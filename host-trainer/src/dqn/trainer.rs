@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use policy_core::mirror::mirror_stack;
-use policy_core::{Action, FloatNetwork, N_ACTIONS, Network, OBS_LEN, STACK_LEN, StateStack};
+use policy_core::{Action, DenseLayer, FloatNetwork, N_ACTIONS, Network, OBS_LEN, STACK_LEN, StateStack};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -106,6 +106,8 @@ pub enum TrainError {
     State { path: String, message: String },
     #[error("--resume: {0}")]
     Resume(String),
+    #[error("init_policy {path}: {message}")]
+    InitPolicy { path: String, message: String },
     #[error("policy-core rejected the exported network: {0}")]
     Export(policy_core::WeightsError),
     #[error(transparent)]
@@ -162,6 +164,27 @@ pub struct Trainer {
     progress: Option<indicatif::ProgressBar>,
 }
 
+/// The layers of the f32 policy file `path`, checked against the network `c` trains.
+fn initial_layers(path: &Path, c: &DqnConfig) -> Result<Vec<DenseLayer>, TrainError> {
+    let fail = |message: String| TrainError::InitPolicy { path: path.display().to_string(), message };
+    let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let network = Network::from_bytes(&bytes).map_err(|e| fail(e.to_string()))?;
+    let float = FloatNetwork::from_network(&network).ok_or_else(|| fail("is an int8 file; training starts from f32 weights".into()))?;
+    let widths: Vec<usize> = float.layers.iter().map(|l| l.d_out).collect();
+    let expected: Vec<usize> = c.hidden_layers.iter().copied().chain([N_ACTIONS]).collect();
+    if float.layers[0].d_in != D_IN || widths != expected {
+        return Err(fail(format!("has layers {} -> {widths:?}; the config trains {D_IN} -> {expected:?}", float.layers[0].d_in)));
+    }
+    if float.symmetry != c.symmetry {
+        return Err(fail(format!("has symmetry {:?}; the config trains {:?}", float.symmetry, c.symmetry)));
+    }
+    let physical = Normaliser::physical(STACK_LEN);
+    if float.input_offset != physical.offset || float.input_scale != physical.scale {
+        return Err(fail("normalises its inputs otherwise than normalisation = \"physical\"".into()));
+    }
+    Ok(float.layers)
+}
+
 impl Trainer {
     /// A new run, or the run checkpointed in `spec.dir` when `spec.resume`.
     pub fn new(spec: TrainSpec) -> Result<Self, TrainError> {
@@ -185,6 +208,9 @@ impl Trainer {
             }
             RunState { config: c.clone(), ..run }
         } else {
+            if let Some(path) = &c.init_policy {
+                agent.start_from(&initial_layers(path, c)?);
+            }
             let mut seeder = ChaCha8Rng::seed_from_u64(c.seed);
             RunState {
                 config: c.clone(),
