@@ -111,17 +111,17 @@ fn a_symmetric_run_learns_every_start_as_the_p_le_0_half() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// The network a curriculum starts from: trained on `scenarios/centred-com.toml`.
-fn stage_one_policy() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/centred-com.postcard"))
+/// A trained network to start from: the shipped one.
+fn shipped_policy() -> PathBuf {
+    PathBuf::from(host_trainer::trained::DEFAULT_POLICY)
 }
 
 #[test]
 fn a_run_can_start_from_a_policy_file() {
     let dir = scratch_dir("init-policy");
-    let config = DqnConfig { symmetry: Symmetry::Mirror, init_policy: Some(stage_one_policy()), ..small_config(1) };
+    let config = DqnConfig { symmetry: Symmetry::Mirror, init_policy: Some(shipped_policy()), ..small_config(1) };
     let trainer = Trainer::new(spec(config, dir.clone(), false)).unwrap();
-    let bytes = std::fs::read(stage_one_policy()).unwrap();
+    let bytes = std::fs::read(shipped_policy()).unwrap();
     let file = FloatNetwork::from_network(&Network::from_bytes(&bytes).unwrap()).unwrap();
     let started = trainer.agent().export(STACK_LEN);
     assert_eq!(started.layers, file.layers, "the online network starts with the file's weights, bit for bit");
@@ -138,12 +138,12 @@ fn a_policy_file_that_does_not_fit_the_config_is_refused_by_name() {
     };
     let int8 = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default-int8.postcard"));
     assert!(refusal(int8, Symmetry::Mirror).contains("int8 file"));
-    assert!(refusal(stage_one_policy(), Symmetry::None).contains("has symmetry Mirror"));
+    assert!(refusal(shipped_policy(), Symmetry::None).contains("has symmetry Mirror"));
     let missing = dir.join("missing.postcard");
     let message = refusal(missing.clone(), Symmetry::Mirror);
     assert!(message.contains(&missing.display().to_string()), "{message}");
     let corrupt = dir.join("corrupt.postcard");
-    let mut bytes = std::fs::read(stage_one_policy()).unwrap();
+    let mut bytes = std::fs::read(shipped_policy()).unwrap();
     bytes[100] ^= 0xff;
     std::fs::write(&corrupt, bytes).unwrap();
     assert!(refusal(corrupt, Symmetry::Mirror).starts_with("init_policy"));

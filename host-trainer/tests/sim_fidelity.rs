@@ -71,12 +71,13 @@ fn forward_only_mostly_fails() {
     }
 }
 
-/// The paper's figure: straight driving fails from D3. Measured over 200 D3 starts (40 resolve
-/// a 5% rate too coarsely) and recorded with the target in sim.json. The few that get over do it
+/// The paper's figure: straight driving fails from D3. Measured over 800 D3 starts (a 3% rate has
+/// a standard error of 0.6% there; 200 starts of one seed ranged from 1% to 5.5%) and recorded
+/// with the target in sim.json. The few that get over do it
 /// by chance: the robot yaws while it rocks on the sphere until it tips onto one track.
 #[test]
 fn forward_only_fails_in_d3() {
-    const D3_EPISODES: u32 = 200;
+    const D3_EPISODES: u32 = 800;
     const TARGET: f64 = 0.05;
     let reached = baseline_report(Baseline::Forward, &[Segment::D3], D3_EPISODES).segments[0].reached;
     let d3_rate = rate(reached, D3_EPISODES);
