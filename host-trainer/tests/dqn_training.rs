@@ -113,7 +113,7 @@ fn a_symmetric_run_learns_every_start_as_the_p_le_0_half() {
 
 /// A trained network to start from: the shipped one.
 fn shipped_policy() -> PathBuf {
-    PathBuf::from(host_trainer::trained::DEFAULT_POLICY)
+    PathBuf::from(host_trainer::trained::DEFAULT_POLICY_F32)
 }
 
 #[test]
