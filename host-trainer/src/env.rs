@@ -1,16 +1,18 @@
 //! The paper's episode as a Gymnasium-style environment: `reset(seed, start)` and
 //! `step(action) -> StepResult { observation, reward, done, info }`.
 
+use std::collections::VecDeque;
 use std::fmt;
 use std::str::FromStr;
 
 use policy_core::nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use policy_core::{Action, Observation, TrackCommand};
+use policy_core::{Action, OBS_LEN, Observation, TrackCommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::math::Vector;
 use serde::Serialize;
 
+use crate::randomize::{Draw, RandomizeError, standard_normal};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::world::SimError;
 use crate::sim::motor::DriveState;
@@ -93,6 +95,25 @@ pub enum EndReason {
     StepLimit,
     /// The physics produced a non-finite state (never expected; ends the episode safely).
     NonFinite,
+}
+
+impl EndReason {
+    pub fn name(self) -> &'static str {
+        match self {
+            EndReason::ReachedGoal => "reached goal",
+            EndReason::BackedOff => "backed off",
+            EndReason::LeftCorridor => "left corridor",
+            EndReason::YawLimit => "yaw limit",
+            EndReason::StepLimit => "step limit",
+            EndReason::NonFinite => "non-finite state",
+        }
+    }
+}
+
+impl fmt::Display for EndReason {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Robot pose and velocities as replay and evaluation need them (world frame unless noted).
@@ -194,8 +215,26 @@ impl FootprintTracker {
     }
 }
 
+/// Draws tried per reset before an episode falls back to the nominal world: a draw whose start
+/// pose leaves the sphere nowhere to rest is drawn again (only combined extremes can do that;
+/// each single extreme is checked in [`Env::new`]).
+const MAX_DRAWS_PER_RESET: u32 = 32;
+
 pub struct Env {
+    /// As given: the nominal world and, if any, its `[randomize]` ranges.
     scenario: Scenario,
+    /// This episode's world (the nominal one without randomisation).
+    episode_scenario: Scenario,
+    /// This episode's draw, `None` without randomisation.
+    draw: Option<Draw>,
+    /// Fraction of each range in use, 0 (nominal) to 1 (the whole range): a training curriculum.
+    randomization_width: f32,
+    noise_std: [f32; OBS_LEN],
+    noise_rng: ChaCha8Rng,
+    /// Track commands chosen but not yet applied (the drawn command latency).
+    queued_commands: VecDeque<TrackCommand>,
+    /// What the controller sees: the true state plus this episode's bias and noise.
+    observed: Observation,
     world: SimWorld,
     entry_p_m: f32,
     steps: u32,
@@ -204,46 +243,109 @@ pub struct Env {
 }
 
 impl Env {
-    /// Validates the scenario and checks the sphere can be placed over the whole belly width.
+    /// Validates the scenario and checks the sphere can be placed over the whole belly width, in
+    /// the nominal world and at each randomised key's two extremes (a refusal names the key).
     pub fn new(scenario: Scenario) -> Result<Env, EnvError> {
         scenario.validate()?;
-        let half_w = scenario.robot.belly_width_m / 2.0;
-        for p in [-half_w, half_w] {
-            SimWorld::new(&scenario, SpherePlacement::Resting { entry_p_m: p })?;
+        let nominal = scenario.nominal();
+        check_placement(&nominal)?;
+        for (key, range) in scenario.randomize.iter().flat_map(|r| r.ranges()) {
+            for value in range {
+                let extreme = nominal.with_values([(key.as_str(), value)]).map_err(ScenarioError::Randomize)?;
+                check_placement(&extreme).map_err(|e| ScenarioError::Randomize(RandomizeError { key: key.clone(), message: format!("{value}: {e}") }))?;
+            }
         }
-        let world = SimWorld::new(&scenario, SpherePlacement::Resting { entry_p_m: 0.0 })?;
-        let footprint = footprint_of(&scenario, &world);
-        Ok(Env { scenario, world, entry_p_m: 0.0, steps: 0, footprint, end: None })
+        let world = SimWorld::new(&nominal, SpherePlacement::Resting { entry_p_m: 0.0 })?;
+        let footprint = footprint_of(&nominal, &world);
+        let noise_std = scenario.randomize.as_ref().map_or([0.0; OBS_LEN], |r| r.noise_std());
+        let mut env = Env {
+            scenario,
+            episode_scenario: nominal,
+            draw: None,
+            randomization_width: 1.0,
+            noise_std,
+            noise_rng: ChaCha8Rng::seed_from_u64(0),
+            queued_commands: VecDeque::new(),
+            observed: Observation::default(),
+            world,
+            entry_p_m: 0.0,
+            steps: 0,
+            footprint,
+            end: None,
+        };
+        env.observed = env.observe();
+        Ok(env)
     }
 
+    /// The scenario as given (with its `[randomize]` section, if any).
     pub fn scenario(&self) -> &Scenario {
         &self.scenario
     }
 
+    /// The world of the current episode: the nominal one, or this episode's draw.
+    pub fn episode_scenario(&self) -> &Scenario {
+        &self.episode_scenario
+    }
+
+    /// The current episode's drawn values (`None` without randomisation).
+    pub fn draw(&self) -> Option<&Draw> {
+        self.draw.as_ref()
+    }
+
+    /// From the next reset on, draws use `width` (0..=1) of each range around the nominal value.
+    pub fn set_randomization_width(&mut self, width: f32) {
+        self.randomization_width = width.clamp(0.0, 1.0);
+    }
+
     /// Starts an episode. The same seed and start give the same episode, bit for bit. A given p
     /// is clamped to the belly width [-W/2, W/2] (a non-finite one becomes 0).
+    /// With randomisation the same seed also draws the episode's world, after p.
     pub fn reset(&mut self, seed: u64, start: Start) -> Observation {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         self.entry_p_m = match start {
             Start::Segment(segment) => {
                 let (lo, hi) = segment.range_m(self.scenario.robot.belly_width_m);
-                ChaCha8Rng::seed_from_u64(seed).random_range(lo..=hi)
+                rng.random_range(lo..=hi)
             }
             Start::EntryP(p) => p,
         };
         // Placement was checked over the whole belly width in `new`, so a p within it cannot fail.
         let half_w = self.scenario.robot.belly_width_m / 2.0;
         self.entry_p_m = if self.entry_p_m.is_finite() { self.entry_p_m.clamp(-half_w, half_w) } else { 0.0 };
-        self.world = SimWorld::new(&self.scenario, SpherePlacement::Resting { entry_p_m: self.entry_p_m }).expect("placement checked over the belly width in Env::new");
+        let placement = SpherePlacement::Resting { entry_p_m: self.entry_p_m };
+        let (scenario, draw, world) = self.draw_world(&mut rng, placement);
+        self.episode_scenario = scenario;
+        self.world = world;
+        self.queued_commands = std::iter::repeat_n(TrackCommand::STOP, draw.as_ref().map_or(0, |d| d.command_latency_steps as usize)).collect();
+        self.draw = draw;
+        self.noise_rng = ChaCha8Rng::seed_from_u64(rng.random());
         self.steps = 0;
         self.end = None;
-        self.footprint = footprint_of(&self.scenario, &self.world);
-        self.observation()
+        self.footprint = footprint_of(&self.episode_scenario, &self.world);
+        self.observed = self.observe();
+        self.observed
+    }
+
+    /// This episode's scenario, draw and world; the nominal world without randomisation.
+    fn draw_world(&self, rng: &mut ChaCha8Rng, placement: SpherePlacement) -> (Scenario, Option<Draw>, SimWorld) {
+        let nominal = || SimWorld::new(&self.scenario.nominal(), placement).expect("placement checked over the belly width in Env::new");
+        let Some(randomize) = &self.scenario.randomize else { return (self.scenario.clone(), None, nominal()) };
+        for _ in 0..MAX_DRAWS_PER_RESET {
+            let draw = randomize.draw(rng).narrowed(self.randomization_width, randomize, |key| self.scenario.value(key));
+            let scenario = self.scenario.with_draw(&draw);
+            if let Ok(world) = SimWorld::new(&scenario, placement) {
+                return (scenario, Some(draw), world);
+            }
+        }
+        (self.scenario.nominal(), Some(Draw { rejected: true, ..Draw::default() }), nominal())
     }
 
     /// One control step (task.control_step_s) with the action's track command. Stepping an
     /// episode that has ended changes nothing and returns its final state again with reward 0.
+    /// With a drawn command latency L the tracks follow the action chosen L steps earlier.
     pub fn step(&mut self, action: Action) -> StepResult {
-        let command = action.track_command();
+        self.queued_commands.push_back(action.track_command());
+        let command = self.queued_commands.pop_front().unwrap_or(TrackCommand::STOP);
         self.step_with(|_, _| command)
     }
 
@@ -251,7 +353,7 @@ impl Env {
     /// drive)` is asked before each one (host-in-the-loop: the drives follow what arrives over CAN).
     pub fn step_with(&mut self, mut command_at: impl FnMut(f32, DriveState) -> TrackCommand) -> StepResult {
         if self.end.is_some() {
-            return StepResult { observation: self.observation(), reward: 0.0, done: true, info: self.info() };
+            return StepResult { observation: self.observed, reward: 0.0, done: true, info: self.info() };
         }
         for _ in 0..self.scenario.substeps() {
             let command = command_at(self.world.time_s(), self.world.drive());
@@ -260,13 +362,32 @@ impl Env {
             self.footprint.update(robot.to_robot_frame(self.world.sphere_position_m()));
         }
         self.steps += 1;
-        let observation = self.observation();
-        self.end = self.end_reason(&observation);
-        let reward = self.reward(&observation);
-        StepResult { observation, reward, done: self.end.is_some(), info: self.info() }
+        let truth = self.true_observation();
+        self.end = self.end_reason(&truth);
+        let reward = self.reward(&truth);
+        self.observed = self.observe();
+        StepResult { observation: self.observed, reward, done: self.end.is_some(), info: self.info() }
     }
 
+    /// What the controller was last given: the state with this episode's bias and noise.
     pub fn observation(&self) -> Observation {
+        self.observed
+    }
+
+    /// The true state plus bias and a fresh noise sample (the true state without randomisation).
+    fn observe(&mut self) -> Observation {
+        let truth = self.true_observation();
+        let Some(draw) = &self.draw else { return truth };
+        let mut values = truth.to_array();
+        for ((v, bias), std) in values.iter_mut().zip(draw.observation_bias).zip(self.noise_std) {
+            let noise = if std > 0.0 { std * self.randomization_width * standard_normal(&mut self.noise_rng) } else { 0.0 };
+            *v += bias + noise;
+        }
+        Observation::from_array(values)
+    }
+
+    /// The simulated state itself: what rewards and ends are judged on.
+    pub fn true_observation(&self) -> Observation {
         let s = self.world.robot_state();
         let q = s.rotation;
         Observation::from_body_state(
@@ -319,7 +440,7 @@ impl Env {
     }
 
     fn end_reason(&self, o: &Observation) -> Option<EndReason> {
-        let t = &self.scenario.task;
+        let t = &self.episode_scenario.task;
         if !o.is_finite() || !self.world.sphere_position_m().is_finite() {
             Some(EndReason::NonFinite)
         } else if o.x_m >= t.goal_x_m {
@@ -339,13 +460,13 @@ impl Env {
 
     /// Equations 3-7: w1 xdot / v_max + w2 |yaw| / pi + w3 pitch / pi + w4, plus +-R_T at the end.
     fn reward(&self, o: &Observation) -> f32 {
-        let w = &self.scenario.reward;
+        let w = &self.episode_scenario.reward;
         let pi = std::f32::consts::PI;
         if self.end == Some(EndReason::NonFinite) {
             return -w.terminal_reward;
         }
         let x_dot_m_s = self.world.robot_state().linvel_m_s.x;
-        let shaped = w.w1_velocity * x_dot_m_s / self.scenario.robot.max_speed_m_s()
+        let shaped = w.w1_velocity * x_dot_m_s / self.episode_scenario.robot.max_speed_m_s()
             + w.w2_yaw * o.yaw_rad.abs() / pi
             + w.w3_pitch * o.pitch_rad / pi
             + w.w4_step;
@@ -356,6 +477,15 @@ impl Env {
         };
         shaped + terminal
     }
+}
+
+/// The sphere finds a resting place over the whole belly width.
+fn check_placement(scenario: &Scenario) -> Result<(), SimError> {
+    let half_w = scenario.robot.belly_width_m / 2.0;
+    for entry_p_m in [-half_w, 0.0, half_w] {
+        SimWorld::new(scenario, SpherePlacement::Resting { entry_p_m })?;
+    }
+    Ok(())
 }
 
 fn footprint_of(scenario: &Scenario, world: &SimWorld) -> FootprintTracker {

@@ -8,6 +8,7 @@ use serde::Serialize;
 
 use crate::baseline::Baseline;
 use crate::env::{EndReason, Env, EnvError, Segment, Start};
+use crate::randomize::Draw;
 use crate::scenario::{Scenario, ScenarioError};
 
 /// Anything that picks actions: baselines, scripts, trained policies.
@@ -27,10 +28,10 @@ impl<C: Controller + ?Sized> Controller for Box<C> {
 }
 
 /// Builds the controller for one episode from its segment and seed.
-pub type ControllerFactory<'a> = dyn Fn(Segment, u64) -> Box<dyn Controller> + Sync + 'a;
+pub type ControllerFactory<'a> = dyn Fn(Segment, u64) -> Box<dyn Controller + 'a> + Sync + 'a;
 
 /// How one episode went.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EpisodeOutcome {
     pub segment: Segment,
     pub seed: u64,
@@ -39,6 +40,8 @@ pub struct EpisodeOutcome {
     pub went_over: bool,
     pub steps: u32,
     pub episode_return: f32,
+    /// The episode's drawn world (`null` without randomisation).
+    pub draw: Option<Draw>,
 }
 
 impl EpisodeOutcome {
@@ -65,6 +68,7 @@ pub fn run_episode(env: &mut Env, controller: &mut dyn Controller, segment: Segm
                 went_over: result.info.went_over,
                 steps: result.info.step,
                 episode_return,
+                draw: env.draw().cloned(),
             };
         }
     }
@@ -118,6 +122,8 @@ pub struct SegmentReport {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalReport {
     pub segments: Vec<SegmentReport>,
+    /// Every episode, with its seed, p and drawn world.
+    pub episodes: Vec<EpisodeOutcome>,
 }
 
 impl EvalReport {
@@ -144,7 +150,7 @@ impl EvalReport {
                 }
             })
             .collect();
-        EvalReport { segments }
+        EvalReport { segments, episodes: outcomes.to_vec() }
     }
 
     /// The report as a fixed-width text table.
@@ -195,7 +201,12 @@ pub enum EvalError {
 
 /// Loads `--scenario` or the default.
 pub fn load_scenario(path: Option<&std::path::Path>) -> Result<Scenario, ScenarioError> {
-    path.map_or_else(|| Ok(Scenario::default()), Scenario::from_file)
+    load_scenario_or(path, Scenario::default)
+}
+
+/// Loads `--scenario` or the given built-in one.
+pub fn load_scenario_or(path: Option<&std::path::Path>, built_in: fn() -> Scenario) -> Result<Scenario, ScenarioError> {
+    path.map_or_else(|| Ok(built_in()), Scenario::from_file)
 }
 
 /// Writes `value` as pretty JSON, creating parent folders.

@@ -3,10 +3,10 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use host_trainer::{bench, eval, golden, hil, quantise, replay, train};
+use host_trainer::{bench, eval, golden, hil, quantise, replay, robustness, train};
 
 #[derive(Debug, Parser)]
-#[command(name = "host-trainer", about = "Crawler-over-sphere simulation: evaluation, replay, benchmarks")]
+#[command(name = "host-trainer", about = "Crawler-over-sphere simulation: training, evaluation, robustness, replay, quantisation, golden files, benchmarks, host-in-the-loop")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -16,6 +16,8 @@ struct Cli {
 enum Command {
     /// Run a policy over many seeded starts per segment and report goal and went-over rates.
     Eval(eval::EvalArgs),
+    /// Run a policy on each single-parameter extreme of a randomised scenario's ranges.
+    Robustness(robustness::RobustnessArgs),
     /// Run one episode and write its trajectory CSV and pictures.
     Replay(replay::ReplayArgs),
     /// Measure the simulation's speed on 1 and 2 threads.
@@ -63,6 +65,7 @@ fn main() -> ExitCode {
 fn run(command: Command) -> Result<(), Box<dyn std::error::Error>> {
     match command {
         Command::Eval(args) => eval::run(&args).map_err(Into::into),
+        Command::Robustness(args) => robustness::run(&args),
         Command::Replay(args) => replay::run(&args).map_err(Into::into),
         Command::Bench(args) => bench::run(&args).map_err(Into::into),
         Command::Train(args) => train::run(&args).map_err(Into::into),

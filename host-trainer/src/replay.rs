@@ -137,7 +137,13 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     let start = args.entry_p.map_or(Start::Segment(args.segment), Start::EntryP);
     let frames = record_episode(&mut env, controller.as_mut(), args.seed, start);
     let title = format!("{name}, {}, p = {:+.3} m", args.segment, env.entry_p_m());
-    write_replay(&args.out, &scenario, &frames, &title)?;
+    write_replay(&args.out, env.episode_scenario(), &frames, &title)?;
+    if let Some(draw) = env.draw() {
+        let path = args.out.join("draw.json");
+        crate::eval::write_json(&path, draw).map_err(|source| ReplayError::Write { path: path.display().to_string(), source })?;
+        let values: Vec<String> = draw.values.iter().map(|(k, v)| format!("{k} = {v:.4}")).collect();
+        println!("drawn world: {}, command latency {} steps", values.join(", "), draw.command_latency_steps);
+    }
     let last = frames.last().map(|f| f.info);
     println!(
         "p = {:+.4} m, {} steps, end {:?}, went over {}; wrote {}",

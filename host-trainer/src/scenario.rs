@@ -8,7 +8,12 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::randomize::{Draw, RandomizeError, Randomization};
 use crate::sim::geometry as geo;
+
+/// `scenarios/randomized.toml`, the worlds the shipped policy is trained on, built in so an
+/// installed binary has it too.
+const RANDOMIZED_TOML: &str = include_str!("../scenarios/randomized.toml");
 
 /// The crawler's shape, mass and drive. Lengths in metres, robot frame x forward, z up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -28,6 +33,7 @@ pub struct RobotParams {
     pub mass_kg: f32,
     /// Centre of mass in the robot frame.
     pub com_x_m: f32,
+    pub com_y_m: f32,
     pub com_z_m: f32,
     pub track_friction: f32,
     pub belly_friction: f32,
@@ -50,6 +56,7 @@ impl Default for RobotParams {
             origin_height_m: geo::ORIGIN_HEIGHT_M,
             mass_kg: geo::ROBOT_MASS_KG,
             com_x_m: geo::COM_X_M,
+            com_y_m: 0.0,
             com_z_m: geo::COM_Z_M,
             track_friction: geo::TRACK_FRICTION,
             belly_friction: geo::BELLY_FRICTION,
@@ -90,6 +97,20 @@ impl Default for SphereParams {
             friction: geo::SPHERE_FRICTION,
             rolling_damping_per_s: geo::SPHERE_ROLLING_DAMPING_PER_S,
         }
+    }
+}
+
+/// The flat floor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GroundParams {
+    /// Pairs combine with `min`: the track-ground pair grips with the lower of the two.
+    pub friction: f32,
+}
+
+impl Default for GroundParams {
+    fn default() -> Self {
+        Self { friction: geo::GROUND_FRICTION }
     }
 }
 
@@ -168,9 +189,12 @@ impl Default for PhysicsParams {
 pub struct Scenario {
     pub robot: RobotParams,
     pub sphere: SphereParams,
+    pub ground: GroundParams,
     pub task: TaskParams,
     pub reward: RewardParams,
     pub physics: PhysicsParams,
+    /// Per-episode draws around the values above; `None`: every episode is this exact world.
+    pub randomize: Option<Randomization>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -181,6 +205,8 @@ pub enum ScenarioError {
     Parse { path: String, source: toml::de::Error },
     #[error("scenario value {name} = {value} is out of range: {rule}")]
     OutOfRange { name: &'static str, value: f32, rule: &'static str },
+    #[error(transparent)]
+    Randomize(#[from] RandomizeError),
 }
 
 impl Scenario {
@@ -193,8 +219,59 @@ impl Scenario {
         Ok(scenario)
     }
 
-    /// Checks every value a simulation cannot run with.
+    /// The built-in randomised scenario (`scenarios/randomized.toml`): the default model with
+    /// the ranges the shipped policy is trained on.
+    pub fn randomized() -> Scenario {
+        let scenario: Scenario = toml::from_str(RANDOMIZED_TOML).expect("scenarios/randomized.toml is a valid scenario (tested)");
+        scenario
+    }
+
+    /// This scenario without its `[randomize]` section: the world every draw varies around.
+    pub fn nominal(&self) -> Scenario {
+        Scenario { randomize: None, ..self.clone() }
+    }
+
+    /// The nominal world with the drawn values in place of its own.
+    pub fn with_draw(&self, draw: &Draw) -> Scenario {
+        self.with_values(draw.values.iter().map(|(k, &v)| (k.as_str(), v))).expect("randomised keys were checked by Scenario::validate")
+    }
+
+    /// The value of a real-valued `section.key` (NaN for an unknown key).
+    pub fn value(&self, key: &str) -> f32 {
+        let tree = serde_json::to_value(self.nominal()).expect("a scenario serialises");
+        key.split_once('.').and_then(|(section, field)| tree.get(section)?.get(field)?.as_f64()).map_or(f32::NAN, |v| v as f32)
+    }
+
+    /// The nominal world with `section.key = value` pairs set; unknown or non-float keys are
+    /// refused by name.
+    pub fn with_values<'a>(&self, values: impl IntoIterator<Item = (&'a str, f32)>) -> Result<Scenario, RandomizeError> {
+        let mut tree = serde_json::to_value(self.nominal()).expect("a scenario serialises");
+        for (key, value) in values {
+            let slot = key.split_once('.').and_then(|(section, field)| tree.get_mut(section)?.get_mut(field)).filter(|v| v.is_f64());
+            let Some(slot) = slot else {
+                return Err(RandomizeError { key: key.to_string(), message: "is not a real-valued key of the scenario".into() });
+            };
+            *slot = serde_json::Value::from(value);
+        }
+        Ok(serde_json::from_value(tree).expect("only existing real-valued keys were replaced"))
+    }
+
+    /// Checks every value a simulation cannot run with, and that every randomised key's two
+    /// extremes are such values too.
     pub fn validate(&self) -> Result<(), ScenarioError> {
+        self.validate_values()?;
+        let Some(randomize) = &self.randomize else { return Ok(()) };
+        randomize.validate()?;
+        for (key, range) in randomize.ranges() {
+            for value in range {
+                let extreme = self.with_values([(key.as_str(), value)])?;
+                extreme.validate_values().map_err(|e| RandomizeError { key: key.clone(), message: format!("{value} gives an invalid world: {e}") })?;
+            }
+        }
+        Ok(())
+    }
+
+    fn validate_values(&self) -> Result<(), ScenarioError> {
         let r = &self.robot;
         let s = &self.sphere;
         let t = &self.task;
@@ -223,12 +300,14 @@ impl Scenario {
             ("robot.belly_friction", r.belly_friction),
             ("sphere.friction", s.friction),
             ("sphere.rolling_damping_per_s", s.rolling_damping_per_s),
+            ("ground.friction", self.ground.friction),
         ];
         for (name, value) in non_negative {
             check(name, value, value.is_finite() && value >= 0.0, "must be a finite number >= 0")?;
         }
         let finite = [
             ("robot.com_x_m", r.com_x_m),
+            ("robot.com_y_m", r.com_y_m),
             ("robot.com_z_m", r.com_z_m),
             ("robot.origin_height_m", r.origin_height_m),
             ("task.start_x_m", t.start_x_m),

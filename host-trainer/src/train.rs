@@ -15,7 +15,7 @@ pub struct TrainArgs {
     /// DQN hyperparameters (TOML); built-in defaults are the paper's (configs/dqn.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Physical scenario (TOML); default: the built-in one.
+    /// Physical scenario (TOML); default: the built-in randomised one (scenarios/randomized.toml).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     /// `all`: one network over D1-D5. A list such as `D1,D2,D3`: one network per segment (the
@@ -29,8 +29,12 @@ pub struct TrainArgs {
     #[arg(long)]
     pub resume: bool,
     /// Overrides the config's seed.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "seeds")]
     pub seed: Option<u64>,
+    /// Trains one run per seed (into --out/seed-N), picks the best on held-out randomised starts,
+    /// copies its policy files into --out and writes the per-seed table (seeds.json).
+    #[arg(long, value_delimiter = ',', num_args = 1..)]
+    pub seeds: Vec<u64>,
     /// Overrides the config's episode count.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -55,6 +59,12 @@ pub enum TrainCommandError {
     Env(#[from] crate::env::EnvError),
     #[error("cannot read {path}: {source}")]
     Read { path: String, source: std::io::Error },
+    #[error("cannot write {path}: {source}")]
+    Write { path: String, source: std::io::Error },
+    #[error("--seeds trains one network over all segments: use it with --segments all")]
+    SeedsNeedAll,
+    #[error(transparent)]
+    Policy(#[from] crate::trained::TrainedPolicyError),
 }
 
 /// What the segment argument asks for.
@@ -96,15 +106,14 @@ pub fn run(args: &TrainArgs) -> Result<(), TrainCommandError> {
         config.episodes = episodes;
     }
     config.validate()?;
-    let scenario = match &args.scenario {
-        Some(path) => Scenario::from_file(path)?,
-        None => Scenario::default(),
-    };
+    let scenario = crate::eval::load_scenario_or(args.scenario.as_deref(), Scenario::randomized)?;
     match args.segments.parse::<SegmentPlan>()? {
+        SegmentPlan::All if !args.seeds.is_empty() => train_seeds(args, &config, &scenario)?,
         SegmentPlan::All => {
             let summary = train_one(args, &config, &scenario, Segment::ALL.to_vec(), args.out.clone())?;
             report(&summary);
         }
+        SegmentPlan::PerSegment(_) if !args.seeds.is_empty() => return Err(TrainCommandError::SeedsNeedAll),
         SegmentPlan::PerSegment(list) => {
             let mut trained: Vec<(Segment, FloatNetwork)> = Vec::new();
             for &segment in &list {
@@ -170,4 +179,106 @@ fn mirror_segment(segment: Segment) -> Option<Segment> {
         Segment::D4 => Some(Segment::D2),
         Segment::D5 => Some(Segment::D1),
     }
+}
+
+/// Held-out starts per segment on which `--seeds` picks its run (randomised worlds) and reports
+/// each run on the nominal world.
+pub const SEED_PICK_STARTS_PER_SEGMENT: u32 = 100;
+/// Base seed of those starts: apart from `eval`'s (0 up), training's and selection's streams.
+const SEED_PICK_EVAL_SEED: u64 = 0x5049_434b;
+/// A seed meets the nominal target when every segment reaches the goal this often.
+pub const NOMINAL_SEED_TARGET: f64 = 0.95;
+
+/// One row of the per-seed table.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SeedRow {
+    pub seed: u64,
+    pub dir: PathBuf,
+    pub wall_s: f64,
+    pub env_steps: u64,
+    pub env_steps_per_s: f64,
+    pub selected_episode: Option<u64>,
+    /// The run's training scenario, held-out starts: the pick.
+    pub randomized: crate::eval::EvalReport,
+    pub nominal: crate::eval::EvalReport,
+    /// Lowest per-segment goal rates.
+    pub randomized_worst_reached: f64,
+    pub nominal_worst_reached: f64,
+    /// `nominal_worst_reached >= NOMINAL_SEED_TARGET`.
+    pub meets_nominal_target: bool,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SeedTable {
+    pub starts_per_segment: u32,
+    pub rows: Vec<SeedRow>,
+    pub best_seed: u64,
+    pub seeds_meeting_nominal_target: usize,
+}
+
+/// `--seeds`: one run per seed, each judged on the same held-out starts; the best is shipped.
+fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Result<(), TrainCommandError> {
+    let mut rows = Vec::new();
+    for &seed in &args.seeds {
+        let dir = args.out.join(format!("seed-{seed}"));
+        let config = DqnConfig { seed, ..config.clone() };
+        let summary = train_one(args, &config, scenario, Segment::ALL.to_vec(), dir.clone())?;
+        report(&summary);
+        let randomized = held_out_report(scenario, &summary.files.f32_path)?;
+        let nominal = held_out_report(&scenario.nominal(), &summary.files.f32_path)?;
+        let (randomized_worst_reached, nominal_worst_reached) = (worst_reached(&randomized), worst_reached(&nominal));
+        rows.push(SeedRow {
+            seed,
+            dir,
+            wall_s: summary.wall_s,
+            env_steps: summary.env_steps,
+            env_steps_per_s: summary.env_steps as f64 / summary.wall_s.max(1e-9),
+            selected_episode: summary.selected_episode,
+            randomized,
+            nominal,
+            randomized_worst_reached,
+            nominal_worst_reached,
+            meets_nominal_target: nominal_worst_reached >= NOMINAL_SEED_TARGET,
+        });
+    }
+    let best = rows
+        .iter()
+        .max_by(|a, b| (a.randomized_worst_reached, mean_reached(&a.randomized)).partial_cmp(&(b.randomized_worst_reached, mean_reached(&b.randomized))).unwrap_or(std::cmp::Ordering::Equal))
+        .expect("--seeds lists at least one seed");
+    for file in [export::F32_FILE, export::INT8_FILE] {
+        let (from, to) = (best.dir.join(file), args.out.join(file));
+        std::fs::copy(&from, &to).map_err(|source| TrainCommandError::Write { path: to.display().to_string(), source })?;
+    }
+    let table = SeedTable { starts_per_segment: SEED_PICK_STARTS_PER_SEGMENT, best_seed: best.seed, seeds_meeting_nominal_target: rows.iter().filter(|r| r.meets_nominal_target).count(), rows };
+    let path = args.out.join("seeds.json");
+    crate::eval::write_json(&path, &table).map_err(|source| TrainCommandError::Write { path: path.display().to_string(), source })?;
+    print!("{}", seed_table_text(&table));
+    Ok(())
+}
+
+/// The f32 policy in `path` on the held-out starts of `scenario`.
+fn held_out_report(scenario: &Scenario, path: &std::path::Path) -> Result<crate::eval::EvalReport, TrainCommandError> {
+    let factory = crate::trained::PolicyFile::load(path)?.controller_factory();
+    let outcomes = crate::eval::run_episodes(scenario, &Segment::ALL, SEED_PICK_STARTS_PER_SEGMENT, SEED_PICK_EVAL_SEED, &factory)?;
+    Ok(crate::eval::EvalReport::from_outcomes(&Segment::ALL, &outcomes))
+}
+
+fn worst_reached(report: &crate::eval::EvalReport) -> f64 {
+    report.segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).fold(1.0, f64::min)
+}
+
+fn mean_reached(report: &crate::eval::EvalReport) -> f64 {
+    report.segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).sum::<f64>() / report.segments.len().max(1) as f64
+}
+
+/// The per-seed table as text: goal rate per segment, randomised and nominal.
+pub fn seed_table_text(table: &SeedTable) -> String {
+    let rates = |r: &crate::eval::EvalReport| r.segments.iter().map(|s| format!("{:>4}", s.reached)).collect::<Vec<_>>().join("");
+    let mut out = format!("seed  randomized D1-D5 reached   nominal D1-D5 reached   wall_s  steps/s  (of {} starts per segment)\n", table.starts_per_segment);
+    for r in &table.rows {
+        let mark = if r.seed == table.best_seed { " <- shipped" } else { "" };
+        out += &format!("{:<6}{:<28}{:<24}{:>6.0}{:>9.0}{mark}\n", r.seed, rates(&r.randomized), rates(&r.nominal), r.wall_s, r.env_steps_per_s);
+    }
+    out += &format!("{} of {} seeds reach >= {:.0}% on the nominal world in every segment\n", table.seeds_meeting_nominal_target, table.rows.len(), NOMINAL_SEED_TARGET * 100.0);
+    out
 }

@@ -18,39 +18,61 @@ fn scratch_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// A few thousand steps: small enough for the test suite, the paper's settings otherwise.
+/// A few thousand steps: small enough for the test suite, the paper's settings otherwise, with
+/// four worlds collected side by side.
 fn small_config(episodes: u64) -> DqnConfig {
-    DqnConfig { episodes, warmup_steps: 500, batch_size: 32, replay_capacity: 20_000, checkpoint_every_episodes: 2, ..DqnConfig::default() }
+    DqnConfig {
+        episodes,
+        warmup_steps: 500,
+        batch_size: 32,
+        replay_capacity: 20_000,
+        checkpoint_every_episodes: 2,
+        parallel_envs: 4,
+        steps_per_env_per_round: 8,
+        ..DqnConfig::paper()
+    }
 }
 
 fn spec(config: DqnConfig, dir: PathBuf, resume: bool) -> TrainSpec {
     TrainSpec { config, scenario: Scenario::default(), segments: vec![Segment::D3], dir, resume, show_progress: false }
 }
 
-fn mean_return(controller: &mut dyn Controller, starts: u32) -> f64 {
-    let mut env = Env::new(Scenario::default()).unwrap();
-    let total: f64 = (0..starts)
-        .map(|k| {
-            let seed = episode_seed(99, Segment::D3, k);
-            run_episode(&mut env, controller, Segment::D3, seed, Start::Segment(Segment::D3)).episode_return as f64
-        })
-        .sum();
-    total / starts as f64
+/// Mean return and goal rate over `starts` unseen starts of every segment.
+fn score(scenario: &Scenario, controller: &mut dyn Controller, starts: u32) -> (f64, f64) {
+    let mut env = Env::new(scenario.clone()).unwrap();
+    let (mut total, mut reached, mut n) = (0.0, 0u32, 0u32);
+    for segment in Segment::ALL {
+        for k in 0..starts {
+            let outcome = run_episode(&mut env, controller, segment, episode_seed(99, segment, k), Start::Segment(segment));
+            total += outcome.episode_return as f64;
+            reached += u32::from(outcome.reached_goal());
+            n += 1;
+        }
+    }
+    (total / n as f64, reached as f64 / n as f64)
 }
 
+/// The built-in defaults, scaled down to CI time, from random weights on the randomised worlds.
 #[test]
-fn a_short_run_beats_the_random_policy() {
+fn a_short_run_on_randomised_worlds_beats_the_random_policy() {
     let dir = scratch_dir("learns");
-    let outcome = Trainer::new(spec(small_config(40), dir.clone(), false)).unwrap().run(None).unwrap();
+    let config = DqnConfig { episodes: 320, randomize_ramp_episodes: 160, epsilon_decay_episodes: 160, select_every_episodes: 0, ..DqnConfig::default() };
+    let scenario = Scenario::randomized();
+    let spec = TrainSpec { config, scenario: scenario.clone(), segments: Segment::ALL.to_vec(), dir: dir.clone(), resume: false, show_progress: false };
+    let outcome = Trainer::new(spec).unwrap().run(None).unwrap();
     let steps = outcome.env_steps;
-    assert!((2_000..=20_000).contains(&steps), "a few thousand steps, got {steps}");
-    assert!(outcome.updates > 1_000, "learning ran: {} updates", outcome.updates);
+    assert!(outcome.updates as f64 >= 0.2 * steps as f64, "learning ran: {} updates in {steps} steps", outcome.updates);
     let bytes = outcome.network.encode().unwrap();
     let mut trained = TrainedController::new(Network::from_bytes(&bytes).unwrap()).unwrap();
-    let learned = mean_return(&mut trained, 20);
-    let random = mean_return(&mut RandomController::new(5), 20);
-    println!("mean return over 20 unseen D3 starts: trained {learned:.1}, random {random:.1} ({steps} steps)");
-    assert!(learned > random + 5.0, "trained {learned:.1} vs random {random:.1}");
+    let (learned_return, learned_rate) = score(&scenario, &mut trained, 6);
+    let (random_return, random_rate) = score(&scenario, &mut RandomController::new(5), 6);
+    println!(
+        "30 unseen randomised starts: trained return {learned_return:.1}, goal {:.0}%; random return {random_return:.1}, goal {:.0}% ({steps} steps)",
+        learned_rate * 100.0,
+        random_rate * 100.0
+    );
+    assert!(learned_rate > random_rate + 0.2, "trained goal rate {learned_rate:.2} vs random {random_rate:.2}");
+    assert!(learned_return > random_return, "trained {learned_return:.1} vs random {random_return:.1}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -60,14 +82,17 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     let straight = Trainer::new(spec(small_config(8), straight_dir.clone(), false)).unwrap().run(None).unwrap();
 
     let resumed_dir = scratch_dir("resumed");
+    let stopped_at;
     {
-        // Stopped after 5 episodes (its last checkpoint is at episode 4, plus the one at the stop);
-        // the process state is dropped, only the files remain.
+        // Stopped at the end of the round in which the fifth episode finished, with episodes still
+        // running in some worlds; the process state is dropped, only the files remain.
         let mut first = Trainer::new(spec(small_config(8), resumed_dir.clone(), false)).unwrap();
         first.run(Some(5)).unwrap();
+        stopped_at = first.episode();
     }
+    assert!((5..8).contains(&stopped_at), "stopped mid-run, after {stopped_at} episodes");
     let mut second = Trainer::new(spec(small_config(8), resumed_dir.clone(), true)).unwrap();
-    assert_eq!(second.episode(), 5, "resumes where the checkpoint was taken");
+    assert_eq!(second.episode(), stopped_at, "resumes where the checkpoint was taken");
     let resumed = second.run(None).unwrap();
 
     assert_eq!(resumed.records.len(), straight.records.len());
@@ -89,7 +114,8 @@ fn selection_exports_an_evaluated_network_scored_by_its_worst_segment() {
     let spec = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(config, dir.clone(), false) };
     let outcome = Trainer::new(spec).unwrap().run(None).unwrap();
     let (episode, score) = outcome.selected.expect("selection ran");
-    assert!([2, 4, 6].contains(&episode), "selected episode {episode} is not a selection point");
+    let points: Vec<u64> = outcome.selections.iter().map(|s| s.episode).collect();
+    assert!(points.len() >= 2 && points.contains(&episode), "selected episode {episode} is not a selection point {points:?}");
     assert!([0.0, 0.5, 1.0].contains(&score), "score {score} is not a per-segment rate of 2 starts");
     let _ = std::fs::remove_dir_all(dir);
 }

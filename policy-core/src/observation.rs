@@ -6,6 +6,23 @@ use serde::{Deserialize, Serialize};
 /// Number of values in one observation.
 pub const OBS_LEN: usize = 13;
 
+/// The fields' names in [`Observation::to_array`] order (scenario files name fields by these).
+pub const FIELD_NAMES: [&str; OBS_LEN] = [
+    "x_m",
+    "y_m",
+    "z_m",
+    "vx_m_s",
+    "vy_m_s",
+    "vz_m_s",
+    "roll_rad",
+    "pitch_rad",
+    "yaw_rad",
+    "roll_rate_rad_s",
+    "pitch_rate_rad_s",
+    "yaw_rate_rad_s",
+    "entry_p_m",
+];
+
 /// What the robot knows about itself at one control step. The sphere is not observed: only `p`,
 /// where it touched the robot's front at the start, tells the policy where it was.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

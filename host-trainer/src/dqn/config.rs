@@ -1,5 +1,6 @@
-//! DQN hyperparameters, loadable from TOML. The defaults are the paper's (Section IV, Table II)
-//! where it gives a value; the rest are this project's choices, named in `configs/dqn.toml`.
+//! DQN hyperparameters, loadable from TOML. The defaults are what trains the shipped policy from
+//! random weights on the randomised scenario (`configs/dqn.toml` spells them out and says why
+//! each differs from the paper); the paper's Section IV settings are `configs/paper.toml`.
 
 use std::path::{Path, PathBuf};
 
@@ -60,11 +61,15 @@ pub struct DqnConfig {
     /// Environment steps with uniformly random actions before learning starts.
     pub warmup_steps: u64,
     pub normalisation: NormalisationKind,
-    /// Gradient updates per environment step once learning has started.
-    pub updates_per_step: u32,
-    /// K: the acting copy of the network (policy-core's f32 forward pass) is re-exported from
-    /// burn every K gradient updates.
-    pub policy_refresh_updates: u64,
+    /// Gradient updates per environment step once learning has started (fractions carry over).
+    pub updates_per_env_step: f64,
+    /// Worlds stepped side by side; collection and learning run at once, in rounds.
+    pub parallel_envs: usize,
+    /// Steps each world takes per round. The acting network is re-exported every round.
+    pub steps_per_env_per_round: u32,
+    /// Curriculum: the scenario's `[randomize]` ranges open linearly from the nominal world at
+    /// episode 0 to their full width at this episode (0: full width from the start).
+    pub randomize_ramp_episodes: u64,
     /// Count reaching the goal as a success only if the robot went over the sphere: an episode
     /// that reaches the goal by going around it learns -R_T instead of +R_T. The paper's reward
     /// does not tell the two apart; its setting (dense obstacles) assumes the robot climbs.
@@ -92,32 +97,63 @@ impl Default for DqnConfig {
     fn default() -> Self {
         Self {
             seed: 1,
-            episodes: 2000,
+            episodes: 8000,
             hidden_layers: vec![128; 4],
-            learning_rate: 0.001,
+            learning_rate: 0.0005,
             gamma: 0.98,
+            epsilon_start: 0.3,
+            epsilon_end: 0.05,
+            epsilon_decay_episodes: 2400,
+            target_sync_episodes: 20,
+            loss: LossKind::Huber,
+            huber_delta: 1.0,
+            double_dqn: true,
+            n_step: 3,
+            reward_scale: 0.1,
+            batch_size: 64,
+            replay_capacity: 200_000,
+            warmup_steps: 2_000,
+            normalisation: NormalisationKind::Physical,
+            updates_per_env_step: 0.25,
+            parallel_envs: 16,
+            steps_per_env_per_round: 8,
+            randomize_ramp_episodes: 2000,
+            require_went_over: true,
+            mirror_augment: false,
+            symmetry: Symmetry::Mirror,
+            select_every_episodes: 500,
+            select_starts_per_segment: 30,
+            checkpoint_every_episodes: 1000,
+            init_policy: None,
+        }
+    }
+}
+
+impl DqnConfig {
+    /// The paper's Section IV settings (`configs/paper.toml`): one world stepped at a time, one
+    /// update per step, constant epsilon 0.1, MSE, no selection.
+    pub fn paper() -> Self {
+        Self {
+            episodes: 2000,
+            learning_rate: 0.001,
             epsilon_start: 0.1,
             epsilon_end: 0.1,
             epsilon_decay_episodes: 0,
-            target_sync_episodes: 20,
             loss: LossKind::Mse,
-            huber_delta: 1.0,
             double_dqn: false,
             n_step: 1,
             reward_scale: 1.0,
-            batch_size: 64,
             replay_capacity: 100_000,
-            warmup_steps: 2_000,
-            normalisation: NormalisationKind::Physical,
-            updates_per_step: 1,
-            policy_refresh_updates: 10,
+            updates_per_env_step: 1.0,
+            parallel_envs: 1,
+            steps_per_env_per_round: 1,
+            randomize_ramp_episodes: 0,
             require_went_over: false,
-            mirror_augment: false,
             symmetry: Symmetry::None,
             select_every_episodes: 0,
             select_starts_per_segment: 10,
             checkpoint_every_episodes: 100,
-            init_policy: None,
+            ..Self::default()
         }
     }
 }
@@ -170,8 +206,8 @@ impl DqnConfig {
             ("target_sync_episodes", self.target_sync_episodes),
             ("n_step", self.n_step as u64),
             ("batch_size", self.batch_size as u64),
-            ("updates_per_step", self.updates_per_step as u64),
-            ("policy_refresh_updates", self.policy_refresh_updates),
+            ("parallel_envs", self.parallel_envs as u64),
+            ("steps_per_env_per_round", self.steps_per_env_per_round as u64),
             ("checkpoint_every_episodes", self.checkpoint_every_episodes),
             ("select_starts_per_segment", self.select_starts_per_segment as u64),
         ];
@@ -179,6 +215,9 @@ impl DqnConfig {
             if value == 0 {
                 return fail(name, &value, "must be > 0");
             }
+        }
+        if !(self.updates_per_env_step.is_finite() && self.updates_per_env_step >= 0.0) {
+            return fail("updates_per_env_step", &self.updates_per_env_step, "must be a finite number >= 0");
         }
         if self.replay_capacity < self.batch_size {
             return fail("replay_capacity", &self.replay_capacity, "must be at least batch_size");
@@ -203,6 +242,14 @@ impl DqnConfig {
         let t = (episode as f32 / self.epsilon_decay_episodes as f32).min(1.0);
         self.epsilon_start + (self.epsilon_end - self.epsilon_start) * t
     }
+
+    /// Fraction of each randomisation range in use during episode `episode` (0-based).
+    pub fn randomization_width(&self, episode: u64) -> f32 {
+        if self.randomize_ramp_episodes == 0 {
+            return 1.0;
+        }
+        (episode as f32 / self.randomize_ramp_episodes as f32).min(1.0)
+    }
 }
 
 /// Widest layer policy-core's forward pass holds in its stack buffers.
@@ -215,9 +262,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn defaults_are_the_papers_and_valid() {
-        let c = DqnConfig::default();
+    fn paper_settings_are_the_papers_and_valid() {
+        let c = DqnConfig::paper();
         c.validate().unwrap();
+        DqnConfig::default().validate().unwrap();
         assert_eq!((c.gamma, c.learning_rate, c.target_sync_episodes), (0.98, 0.001, 20));
         assert_eq!((c.epsilon(0), c.epsilon(10_000)), (0.1, 0.1));
         assert_eq!(c.hidden_layers, vec![128; 4]);
@@ -225,9 +273,18 @@ mod tests {
     }
 
     #[test]
-    fn shipped_config_file_spells_out_the_defaults() {
+    fn config_files_spell_out_the_defaults_and_the_paper() {
         let file: DqnConfig = toml::from_str(include_str!("../../configs/dqn.toml")).unwrap();
         assert_eq!(file, DqnConfig::default());
+        let file: DqnConfig = toml::from_str(include_str!("../../configs/paper.toml")).unwrap();
+        assert_eq!(file, DqnConfig::paper());
+    }
+
+    #[test]
+    fn randomization_opens_linearly_then_stays_full() {
+        let c = DqnConfig { randomize_ramp_episodes: 100, ..DqnConfig::default() };
+        assert_eq!((c.randomization_width(0), c.randomization_width(50), c.randomization_width(500)), (0.0, 0.5, 1.0));
+        assert_eq!(DqnConfig { randomize_ramp_episodes: 0, ..c }.randomization_width(0), 1.0);
     }
 
     #[test]

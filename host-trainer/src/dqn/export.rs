@@ -94,6 +94,8 @@ pub struct RunSummary {
     pub selected_score: Option<f32>,
     pub last100_mean_return: f32,
     pub last100_goal_rate: f32,
+    /// Every greedy evaluation of the run: the learning curve behind the selected network.
+    pub selections: Vec<super::metrics::SelectionRecord>,
     pub files: PolicyFiles,
 }
 
@@ -119,6 +121,7 @@ pub fn write_run(dir: &Path, env: &mut Env, config: &DqnConfig, segments: &[Segm
         selected_score: outcome.selected.map(|s| s.1),
         last100_mean_return,
         last100_goal_rate,
+        selections: outcome.selections.clone(),
         files,
     };
     let json = dir.join("summary.json");

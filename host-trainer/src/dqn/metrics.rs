@@ -30,6 +30,17 @@ pub struct EpisodeRecord {
     pub wall_s: f64,
 }
 
+/// One greedy evaluation on the held-out selection starts: the learning curve that best-network
+/// selection picks from (a single selected network can hide a collapse).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SelectionRecord {
+    pub episode: u64,
+    pub env_steps: u64,
+    /// Fraction of starts that reached the goal by going over, in the worst segment.
+    pub worst_segment: f32,
+    pub all_segments: f32,
+}
+
 const CSV_HEADER: &str = "episode,segment,entry_p_m,steps,return,reached_goal,went_over,end_reason,epsilon,mean_loss,env_steps,updates,wall_s";
 
 pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> std::io::Result<()> {

@@ -1,5 +1,10 @@
-//! The training loop: epsilon-greedy collection through policy-core's forward pass, replay,
-//! updates, target sync, best-network selection, checkpoints.
+//! The training loop, in rounds. In each round the learner runs its gradient updates on the
+//! replay buffer as it stood at the round's start while, at the same time, `parallel_envs`
+//! worlds each take `steps_per_env_per_round` epsilon-greedy steps with the network exported at
+//! the round's start (policy-core's forward pass, as deployed). Then the round's transitions enter
+//! the buffer and the acting copy is re-exported. Both halves share rayon's pool, so collection
+//! and learning keep every core busy; nothing depends on thread timing, so a seed gives the same
+//! run on any machine. Episode k always runs in slot k mod `parallel_envs`.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -9,25 +14,27 @@ use policy_core::mirror::mirror_stack;
 use policy_core::{Action, DenseLayer, FloatNetwork, N_ACTIONS, Network, OBS_LEN, STACK_LEN, StateStack};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
 use super::config::{DqnConfig, NormalisationKind};
-use super::metrics::{EpisodeRecord, recent_summary};
+use super::metrics::{EpisodeRecord, SelectionRecord, recent_summary};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
-use crate::env::{Env, Segment, Start};
-use crate::eval::run_episode;
-use crate::trained::TrainedController;
+use crate::env::{Env, Info, Segment, Start};
+use crate::eval::run_episodes;
 use crate::scenario::Scenario;
+use crate::trained::TrainedController;
 
 /// Network input width.
 pub const D_IN: usize = STACK_LEN * OBS_LEN;
 
-/// Seed salts keep the episode-start streams apart: training starts, best-network selection
+/// Seed salts keep the streams apart: training starts, exploration, best-network selection
 /// starts and int8 calibration starts never coincide, and all differ from `eval`'s seeds, which
 /// count up from 0.
 const TRAIN_SEED_SALT: u64 = 0x7452_4149_4e00_0000;
+const EXPLORE_SEED_SALT: u64 = 0x4558_504c_4f52_0000;
 const SELECT_SEED_SALT: u64 = 0x5345_4c45_4354_0000;
 pub const CALIBRATE_SEED_SALT: u64 = 0x4341_4c49_4200_0000;
 
@@ -37,6 +44,12 @@ pub fn derived_seed(seed: u64, salt: u64, index: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// The base seed of best-network selection's held-out starts in run `seed` (for `eval`'s
+/// `run_episodes`, which derives each start from it).
+pub fn selection_seed(seed: u64) -> u64 {
+    derived_seed(seed, SELECT_SEED_SALT, 0)
 }
 
 /// A ChaCha generator's position, so a resumed run draws the same numbers.
@@ -71,31 +84,46 @@ pub struct BestNetwork {
     pub weights: Vec<u8>,
 }
 
+/// An episode still running at a checkpoint: its physics is rebuilt on resume by replaying its
+/// actions from its seed (the simulation is deterministic).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct InFlight {
+    index: u64,
+    actions: Vec<u8>,
+    explore_rng: RngState,
+}
+
 /// Everything of a run that is not in burn's records: written with each checkpoint.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct RunState {
     config: DqnConfig,
-    /// Segment names, in episode order.
+    /// Segment names; episode k runs in segment k mod their count.
     segments: Vec<String>,
+    /// Episodes finished.
     episode: u64,
     env_steps: u64,
-    explore_rng: RngState,
+    /// Per slot: the next episode index it starts, and the episode it is running.
+    next_index: Vec<u64>,
+    in_flight: Vec<Option<InFlight>>,
+    /// Environment steps of the last round, which the next round's updates are counted from.
+    last_round_steps: u64,
+    /// Fractional update left over by `updates_per_env_step`.
+    update_carry: f64,
     sample_rng: RngState,
     replay: ReplayBuffer,
     /// `None` until warm-up has ended.
     normaliser: Option<Normaliser>,
-    /// The acting copy of the online network (policy-core f32 file) and the update count it
-    /// was exported at.
+    /// The acting copy of the online network (policy-core f32 file), re-exported every round.
     acting: Vec<u8>,
-    acting_updates: u64,
     best: Option<BestNetwork>,
+    selections: Vec<SelectionRecord>,
     records: Vec<EpisodeRecord>,
     wall_s: f64,
 }
 
 const STATE_FILE: &str = "state.postcard";
 /// Without a terminal for the progress bar, a status line is printed every this many episodes.
-const LOG_EVERY_EPISODES: u64 = 50;
+const LOG_EVERY_EPISODES: u64 = 200;
 const CHECKPOINT_DIR: &str = "checkpoint";
 
 #[derive(Debug, thiserror::Error)]
@@ -136,29 +164,189 @@ pub struct TrainOutcome {
     /// The exported network: the best one selected, or the last one.
     pub network: FloatNetwork,
     pub selected: Option<(u64, f32)>,
+    pub selections: Vec<SelectionRecord>,
     pub records: Vec<EpisodeRecord>,
     pub env_steps: u64,
     pub updates: u64,
     pub wall_s: f64,
 }
 
-/// One episode's collection state.
+/// One experience with its own storage (collected on a worker, stored after the round).
+struct OwnedTransition {
+    state: Vec<f32>,
+    action: u8,
+    reward: f32,
+    discount: f32,
+    next_state: Vec<f32>,
+}
+
+/// An episode being collected in a slot.
 struct Episode {
+    index: u64,
+    segment: Segment,
+    entry_p_m: f32,
+    epsilon: f32,
+    explore_rng: ChaCha8Rng,
     stack: StateStack,
     /// n-step window: (state, action, scaled reward).
     pending: VecDeque<(Vec<f32>, u8, f32)>,
+    actions: Vec<u8>,
     episode_return: f32,
-    steps: u32,
-    loss_sum: f64,
-    loss_count: u32,
+}
+
+/// One of the worlds collection steps.
+struct Slot {
+    env: Env,
+    next_index: u64,
+    episode: Option<Episode>,
+}
+
+/// What a slot produced in one round.
+#[derive(Default)]
+struct SlotOutput {
+    transitions: Vec<OwnedTransition>,
+    finished: Vec<(Episode, Info)>,
+    steps: u64,
+}
+
+/// What every slot reads during a round.
+struct Collect<'a> {
+    config: &'a DqnConfig,
+    segments: &'a [Segment],
+    terminal_reward: f32,
+    /// `None` during warm-up: actions are uniformly random.
+    network: Option<&'a Network<'a>>,
+}
+
+impl Collect<'_> {
+    fn segment_of(&self, index: u64) -> Segment {
+        self.segments[index as usize % self.segments.len()]
+    }
+
+    /// Resets the slot's world for episode `index`.
+    fn start(&self, slot: &mut Slot, index: u64) {
+        let c = self.config;
+        let segment = self.segment_of(index);
+        slot.env.set_randomization_width(c.randomization_width(index));
+        let first = slot.env.reset(derived_seed(c.seed, TRAIN_SEED_SALT, index), Start::Segment(segment));
+        let mut stack = StateStack::new();
+        stack.push(&first);
+        slot.episode = Some(Episode {
+            index,
+            segment,
+            entry_p_m: first.entry_p_m,
+            epsilon: c.epsilon(index),
+            explore_rng: ChaCha8Rng::seed_from_u64(derived_seed(c.seed, EXPLORE_SEED_SALT, index)),
+            stack,
+            pending: VecDeque::new(),
+            actions: Vec::new(),
+            episode_return: 0.0,
+        });
+    }
+
+    /// Up to `steps` steps in this slot, starting its next episodes while any are left.
+    fn run_slot(&self, slot: &mut Slot, steps: u32) -> SlotOutput {
+        let mut out = SlotOutput::default();
+        for _ in 0..steps {
+            if slot.episode.is_none() {
+                if slot.next_index >= self.config.episodes {
+                    break;
+                }
+                self.start(slot, slot.next_index);
+                slot.next_index += self.config.parallel_envs as u64;
+            }
+            let Some(ep) = slot.episode.as_mut() else { break };
+            let action = self.choose(ep);
+            out.steps += 1;
+            if let Some(info) = self.advance(&mut slot.env, ep, action, &mut out.transitions) {
+                out.finished.extend(slot.episode.take().map(|ep| (ep, info)));
+            }
+        }
+        out
+    }
+
+    /// Epsilon-greedy through policy-core's forward pass.
+    fn choose(&self, ep: &mut Episode) -> Action {
+        let greedy = self.network.filter(|_| ep.explore_rng.random::<f32>() >= ep.epsilon);
+        match greedy {
+            Some(net) => net.act(ep.stack.input()).unwrap_or(Action::Stop),
+            None => Action::from_index(ep.explore_rng.random_range(0..N_ACTIONS)).unwrap_or(Action::Stop),
+        }
+    }
+
+    /// One step of `ep` with `action`; finished n-step windows go to `out`. `Some` at the end.
+    fn advance(&self, env: &mut Env, ep: &mut Episode, action: Action, out: &mut Vec<OwnedTransition>) -> Option<Info> {
+        let c = self.config;
+        let state = ep.stack.input().to_vec();
+        let result = env.step(action);
+        ep.stack.push(&result.observation);
+        ep.episode_return += result.reward;
+        ep.actions.push(action.index() as u8);
+        let went_around = result.done && result.info.reached_goal() && !result.info.went_over;
+        let learned_reward = if went_around && c.require_went_over { result.reward - 2.0 * self.terminal_reward } else { result.reward };
+        ep.pending.push_back((state, action.index() as u8, learned_reward * c.reward_scale));
+        emit(c, ep, result.done, out);
+        result.done.then_some(result.info)
+    }
+
+    /// Rebuilds a checkpointed episode by replaying its actions (their transitions are already
+    /// in the replay buffer).
+    fn restore(&self, slot: &mut Slot, saved: &InFlight) {
+        self.start(slot, saved.index);
+        let Some(ep) = slot.episode.as_mut() else { return };
+        let mut discarded = Vec::new();
+        for &a in &saved.actions {
+            self.advance(&mut slot.env, ep, Action::from_index(a as usize).unwrap_or(Action::Stop), &mut discarded);
+        }
+        ep.explore_rng = saved.explore_rng.restore();
+    }
+}
+
+/// Moves finished n-step windows into `out` (all of them at the episode's end).
+fn emit(c: &DqnConfig, ep: &mut Episode, done: bool, out: &mut Vec<OwnedTransition>) {
+    while ep.pending.len() >= c.n_step || (done && !ep.pending.is_empty()) {
+        let (mut reward, mut discount) = (0.0f32, 1.0f32);
+        for (_, _, r) in &ep.pending {
+            reward += discount * r;
+            discount *= c.gamma;
+        }
+        let (mut state, mut action, _) = ep.pending.pop_front().unwrap_or_default();
+        let mut next_state = ep.stack.input().to_vec();
+        let discount = if done { 0.0 } else { discount };
+        // A symmetric network learns each state as it will be fed it (its own p decides).
+        if c.symmetry.canonicalise(&mut state) {
+            action = mirrored_action(action);
+        }
+        c.symmetry.canonicalise(&mut next_state);
+        if c.mirror_augment {
+            let (mut mirror_state, mut mirror_next) = (state.clone(), next_state.clone());
+            mirror_stack(&mut mirror_state);
+            mirror_stack(&mut mirror_next);
+            out.push(OwnedTransition { state, action, reward, discount, next_state });
+            out.push(OwnedTransition { state: mirror_state, action: mirrored_action(action), reward, discount, next_state: mirror_next });
+        } else {
+            out.push(OwnedTransition { state, action, reward, discount, next_state });
+        }
+    }
+}
+
+/// Where a process's rounds spent their time (not checkpointed: a measurement of this machine).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct RoundTiming {
+    /// Wall time of the rounds (collection and learning at once).
+    pub round_s: f64,
+    /// Until the last world of a round finished its steps.
+    pub collect_s: f64,
+    /// The learner's updates alone.
+    pub learn_s: f64,
 }
 
 pub struct Trainer {
+    timing: RoundTiming,
     spec: TrainSpec,
     agent: Agent,
     run: RunState,
-    env: Env,
-    explore_rng: ChaCha8Rng,
+    slots: Vec<Slot>,
     sample_rng: ChaCha8Rng,
     batch: Batch,
     progress: Option<indicatif::ProgressBar>,
@@ -185,11 +373,15 @@ fn initial_layers(path: &Path, c: &DqnConfig) -> Result<Vec<DenseLayer>, TrainEr
     Ok(float.layers)
 }
 
+/// Whether a count going from `before` to `after` passed a multiple of `every`.
+fn crossed(before: u64, after: u64, every: u64) -> bool {
+    every > 0 && before / every != after / every
+}
+
 impl Trainer {
     /// A new run, or the run checkpointed in `spec.dir` when `spec.resume`.
     pub fn new(spec: TrainSpec) -> Result<Self, TrainError> {
         let c = &spec.config;
-        let env = Env::new(spec.scenario.clone())?;
         let mut agent = Agent::new(c, D_IN, Normaliser::identity(D_IN), c.seed);
         let checkpoint = spec.dir.join(CHECKPOINT_DIR);
         let run = if spec.resume {
@@ -211,23 +403,29 @@ impl Trainer {
             if let Some(path) = &c.init_policy {
                 agent.start_from(&initial_layers(path, c)?);
             }
-            let mut seeder = ChaCha8Rng::seed_from_u64(c.seed);
             RunState {
                 config: c.clone(),
                 segments: segment_names(&spec.segments),
                 episode: 0,
                 env_steps: 0,
-                explore_rng: RngState::of(&ChaCha8Rng::seed_from_u64(seeder.random())),
-                sample_rng: RngState::of(&ChaCha8Rng::seed_from_u64(seeder.random())),
+                next_index: (0..c.parallel_envs as u64).collect(),
+                in_flight: vec![None; c.parallel_envs],
+                last_round_steps: 0,
+                update_carry: 0.0,
+                sample_rng: RngState::of(&ChaCha8Rng::seed_from_u64(ChaCha8Rng::seed_from_u64(c.seed).random())),
                 replay: ReplayBuffer::new(D_IN, c.replay_capacity),
                 normaliser: None,
                 acting: Vec::new(),
-                acting_updates: 0,
                 best: None,
+                selections: Vec::new(),
                 records: Vec::new(),
                 wall_s: 0.0,
             }
         };
+        let mut slots = Vec::with_capacity(c.parallel_envs);
+        for &next_index in &run.next_index {
+            slots.push(Slot { env: Env::new(spec.scenario.clone())?, next_index, episode: None });
+        }
         let progress = spec.show_progress.then(|| {
             let bar = indicatif::ProgressBar::new(c.episodes);
             bar.set_style(
@@ -237,18 +435,12 @@ impl Trainer {
             bar.set_position(run.episode);
             bar
         });
-        Ok(Self {
-            explore_rng: run.explore_rng.restore(),
-            sample_rng: run.sample_rng.restore(),
-            spec,
-            agent,
-            run,
-            env,
-            batch: Batch::default(),
-            progress,
-        })
+        let mut trainer = Self { timing: RoundTiming::default(), sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress };
+        trainer.restore_in_flight()?;
+        Ok(trainer)
     }
 
+    /// Episodes finished.
     pub fn episode(&self) -> u64 {
         self.run.episode
     }
@@ -262,37 +454,49 @@ impl Trainer {
         &self.run.replay
     }
 
-    /// Trains until the configured episode count (or `stop_after` more episodes) and returns
-    /// the outcome; a checkpoint is written every `checkpoint_every_episodes` and at the end.
+    /// Time spent in rounds by this process.
+    pub fn timing(&self) -> RoundTiming {
+        self.timing
+    }
+
+    fn restore_in_flight(&mut self) -> Result<(), TrainError> {
+        let network = acting_network(&self.run)?;
+        let collect = Collect { config: &self.spec.config, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref() };
+        for (slot, saved) in self.slots.iter_mut().zip(&self.run.in_flight) {
+            if let Some(saved) = saved {
+                collect.restore(slot, saved);
+            }
+        }
+        Ok(())
+    }
+
+    fn all_done(&self) -> bool {
+        self.slots.iter().all(|s| s.episode.is_none() && s.next_index >= self.spec.config.episodes)
+    }
+
+    /// Trains until the configured episode count (or until `stop_after` more episodes have
+    /// finished, at the end of that round) and returns the outcome; a checkpoint is written every
+    /// `checkpoint_every_episodes` and at the end.
     pub fn run(&mut self, stop_after: Option<u64>) -> Result<TrainOutcome, TrainError> {
         let started = Instant::now();
         let wall_before = self.run.wall_s;
         let c = self.spec.config.clone();
-        let last = stop_after.map_or(c.episodes, |n| (self.run.episode + n).min(c.episodes));
-        while self.run.episode < last {
-            let record = self.run_episode(&c, wall_before, &started)?;
-            self.run.records.push(record);
-            self.run.episode += 1;
+        let stop_at = stop_after.map_or(u64::MAX, |n| self.run.episode + n);
+        while !self.all_done() && self.run.episode < stop_at {
+            let before = self.run.episode;
+            self.round(&c, wall_before, &started)?;
             let e = self.run.episode;
-            if e.is_multiple_of(c.target_sync_episodes) {
+            if crossed(before, e, c.target_sync_episodes) {
                 self.agent.sync_target();
             }
-            if c.select_every_episodes > 0 && e.is_multiple_of(c.select_every_episodes) && self.run.normaliser.is_some() {
+            if crossed(before, e, c.select_every_episodes) && self.run.normaliser.is_some() {
                 self.select()?;
             }
-            if e.is_multiple_of(c.checkpoint_every_episodes) {
+            if crossed(before, e, c.checkpoint_every_episodes) {
                 self.run.wall_s = wall_before + started.elapsed().as_secs_f64();
                 self.checkpoint()?;
             }
-            if let Some(bar) = &self.progress {
-                let (avg, success) = recent_summary(&self.run.records);
-                let status = format!("avg100 reward {avg:7.1} | goal {:5.1}% | updates {}", success * 100.0, self.agent.updates());
-                bar.set_position(e);
-                if bar.is_hidden() && e.is_multiple_of(LOG_EVERY_EPISODES) {
-                    eprintln!("episode {e}/{}: {status} | {:.0} s", c.episodes, wall_before + started.elapsed().as_secs_f64());
-                }
-                bar.set_message(status);
-            }
+            self.show_progress(before, wall_before + started.elapsed().as_secs_f64());
         }
         self.run.wall_s = wall_before + started.elapsed().as_secs_f64();
         self.checkpoint()?;
@@ -307,6 +511,7 @@ impl Trainer {
         Ok(TrainOutcome {
             network,
             selected: self.run.best.as_ref().map(|b| (b.episode, b.score)),
+            selections: self.run.selections.clone(),
             records: self.run.records.clone(),
             env_steps: self.run.env_steps,
             updates: self.agent.updates(),
@@ -314,115 +519,66 @@ impl Trainer {
         })
     }
 
-    fn start_of(&self, episode: u64) -> (u64, Segment) {
-        let segments = &self.spec.segments;
-        (derived_seed(self.spec.config.seed, TRAIN_SEED_SALT, episode), segments[episode as usize % segments.len()])
-    }
-
-    fn run_episode(&mut self, c: &DqnConfig, wall_before: f64, started: &Instant) -> Result<EpisodeRecord, TrainError> {
-        let episode_index = self.run.episode;
-        let (seed, segment) = self.start_of(episode_index);
-        let epsilon = c.epsilon(episode_index);
-        let terminal_reward = self.spec.scenario.reward.terminal_reward;
-        let first = self.env.reset(seed, Start::Segment(segment));
-        let entry_p_m = first.entry_p_m;
-        let mut ep = Episode { stack: StateStack::new(), pending: VecDeque::new(), episode_return: 0.0, steps: 0, loss_sum: 0.0, loss_count: 0 };
-        ep.stack.push(&first);
-        loop {
-            // The acting copy borrows its own bytes; it is re-exported every K updates.
-            let acting = std::mem::take(&mut self.run.acting);
-            let network = if self.run.normaliser.is_some() { Some(Network::from_bytes(&acting).map_err(TrainError::Export)?) } else { None };
-            let outcome = loop {
-                let greedy = network.as_ref().filter(|_| self.explore_rng.random::<f32>() >= epsilon);
-                let action = match greedy {
-                    Some(net) => net.act(ep.stack.input()).unwrap_or(Action::Stop),
-                    None => Action::from_index(self.explore_rng.random_range(0..N_ACTIONS)).unwrap_or(Action::Stop),
-                };
-                let state = ep.stack.input().to_vec();
-                let result = self.env.step(action);
-                ep.stack.push(&result.observation);
-                ep.episode_return += result.reward;
-                ep.steps += 1;
-                self.run.env_steps += 1;
-                let went_around = result.done && result.info.reached_goal() && !result.info.went_over;
-                let learned_reward = if went_around && c.require_went_over { result.reward - 2.0 * terminal_reward } else { result.reward };
-                ep.pending.push_back((state, action.index() as u8, learned_reward * c.reward_scale));
-                self.emit(c, &mut ep, result.done);
-                self.learn(c, &mut ep);
-                if result.done {
-                    break Some(result.info);
+    /// One round: collection in every slot and the learner's updates at once, then the merge.
+    fn round(&mut self, c: &DqnConfig, wall_before: f64, started: &Instant) -> Result<(), TrainError> {
+        let updates = if self.run.normaliser.is_some() {
+            let due = self.run.update_carry + c.updates_per_env_step * self.run.last_round_steps as f64;
+            self.run.update_carry = due.fract();
+            due as u64
+        } else {
+            0
+        };
+        let network = acting_network(&self.run)?;
+        let collect = Collect { config: c, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref() };
+        let (slots, agent, replay, sample_rng, batch) = (&mut self.slots, &mut self.agent, &self.run.replay, &mut self.sample_rng, &mut self.batch);
+        let round_start = Instant::now();
+        let ((outputs, collect_s), (loss, learn_s)) = rayon::join(
+            || {
+                let outputs = slots.par_iter_mut().map(|slot| collect.run_slot(slot, c.steps_per_env_per_round)).collect::<Vec<_>>();
+                (outputs, round_start.elapsed().as_secs_f64())
+            },
+            || {
+                let learn_start = Instant::now();
+                let mut loss_sum = 0.0f64;
+                for _ in 0..updates {
+                    replay.sample_into(c.batch_size, sample_rng, batch);
+                    loss_sum += agent.update(batch) as f64;
                 }
-                if self.run.normaliser.is_some() && self.agent.updates() - self.run.acting_updates >= c.policy_refresh_updates {
-                    break None;
-                }
-                if network.is_none() && self.run.normaliser.is_some() {
-                    // Warm-up just ended: start acting with the network.
-                    break None;
-                }
-            };
-            drop(network);
-            self.run.acting = acting;
-            if self.run.normaliser.is_some() && (self.run.acting.is_empty() || outcome.is_none()) {
-                self.refresh_acting()?;
+                (if updates > 0 { (loss_sum / updates as f64) as f32 } else { 0.0 }, learn_start.elapsed().as_secs_f64())
+            },
+        );
+        self.timing.collect_s += collect_s;
+        self.timing.learn_s += learn_s;
+        self.timing.round_s += round_start.elapsed().as_secs_f64();
+        drop(network);
+        let round_steps: u64 = outputs.iter().map(|o| o.steps).sum();
+        self.run.env_steps += round_steps;
+        self.run.last_round_steps = round_steps;
+        let wall_s = wall_before + started.elapsed().as_secs_f64();
+        for output in outputs {
+            for t in &output.transitions {
+                self.run.replay.push(Transition { state: &t.state, action: t.action, reward: t.reward, discount: t.discount, next_state: &t.next_state });
             }
-            if let Some(info) = outcome {
-                return Ok(EpisodeRecord {
-                    episode: episode_index,
-                    segment: segment.to_string(),
-                    entry_p_m,
-                    steps: ep.steps,
+            for (ep, info) in output.finished {
+                self.run.records.push(EpisodeRecord {
+                    episode: ep.index,
+                    segment: ep.segment.to_string(),
+                    entry_p_m: ep.entry_p_m,
+                    steps: info.step,
                     episode_return: ep.episode_return,
                     reached_goal: info.reached_goal(),
                     went_over: info.went_over,
-                    end_reason: info.end.map_or_else(String::new, |e| format!("{e:?}")),
-                    epsilon,
-                    mean_loss: if ep.loss_count > 0 { (ep.loss_sum / ep.loss_count as f64) as f32 } else { 0.0 },
+                    end_reason: info.end.map_or_else(String::new, |e| e.name().to_string()),
+                    epsilon: ep.epsilon,
+                    mean_loss: loss,
                     env_steps: self.run.env_steps,
                     updates: self.agent.updates(),
-                    wall_s: wall_before + started.elapsed().as_secs_f64(),
+                    wall_s,
                 });
+                self.run.episode += 1;
             }
         }
-    }
-
-    fn refresh_acting(&mut self) -> Result<(), TrainError> {
-        self.run.acting = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
-        self.run.acting_updates = self.agent.updates();
-        Ok(())
-    }
-
-    /// Moves finished n-step windows into the replay buffer (all of them at the episode's end).
-    fn emit(&mut self, c: &DqnConfig, ep: &mut Episode, done: bool) {
-        while ep.pending.len() >= c.n_step || (done && !ep.pending.is_empty()) {
-            let (mut reward, mut discount) = (0.0f32, 1.0f32);
-            for (_, _, r) in &ep.pending {
-                reward += discount * r;
-                discount *= c.gamma;
-            }
-            let (mut state, mut action, _) = ep.pending.pop_front().unwrap_or_default();
-            let mut next_state = ep.stack.input().to_vec();
-            let discount = if done { 0.0 } else { discount };
-            // A symmetric network learns each state as it will be fed it (its own p decides).
-            if c.symmetry.canonicalise(&mut state) {
-                action = mirrored_action(action);
-            }
-            c.symmetry.canonicalise(&mut next_state);
-            self.run.replay.push(Transition { state: &state, action, reward, discount, next_state: &next_state });
-            if c.mirror_augment {
-                mirror_stack(&mut state);
-                mirror_stack(&mut next_state);
-                let action = mirrored_action(action);
-                self.run.replay.push(Transition { state: &state, action, reward, discount, next_state: &next_state });
-            }
-        }
-    }
-
-    /// Ends warm-up when due, then runs the configured updates for this step.
-    fn learn(&mut self, c: &DqnConfig, ep: &mut Episode) {
-        if self.run.normaliser.is_none() {
-            if self.run.env_steps < c.warmup_steps || self.run.replay.len() < c.batch_size {
-                return;
-            }
+        if self.run.normaliser.is_none() && self.run.env_steps >= c.warmup_steps && self.run.replay.len() >= c.batch_size {
             let normaliser = match c.normalisation {
                 NormalisationKind::Physical => Normaliser::physical(STACK_LEN),
                 NormalisationKind::Warmup => Normaliser::from_frames(self.run.replay.newest_frames(OBS_LEN), STACK_LEN),
@@ -431,33 +587,37 @@ impl Trainer {
             self.agent.sync_target();
             self.run.normaliser = Some(normaliser);
         }
-        for _ in 0..c.updates_per_step {
-            self.run.replay.sample_into(c.batch_size, &mut self.sample_rng, &mut self.batch);
-            ep.loss_sum += self.agent.update(&self.batch) as f64;
-            ep.loss_count += 1;
+        if self.run.normaliser.is_some() {
+            self.run.acting = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
         }
+        Ok(())
     }
 
-    /// Greedy episodes on the selection starts; keeps the network if it is the best so far.
+    /// Greedy episodes on the held-out selection starts (the training scenario, every range at
+    /// full width); keeps the network if it is the best so far.
     fn select(&mut self) -> Result<(), TrainError> {
         let weights = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
-        let network = Network::from_bytes(&weights).map_err(TrainError::Export)?;
-        let mut controller = TrainedController::new(network).map_err(TrainError::Export)?;
         let c = &self.spec.config;
-        let starts = c.select_starts_per_segment.max(1);
-        let mut rates = Vec::with_capacity(self.spec.segments.len());
-        for (s, &segment) in self.spec.segments.iter().enumerate() {
-            let mut successes = 0u32;
-            for k in 0..starts {
-                let seed = derived_seed(c.seed, SELECT_SEED_SALT, (s as u64) << 32 | k as u64);
-                let outcome = run_episode(&mut self.env, &mut controller, segment, seed, Start::Segment(segment));
-                successes += u32::from(outcome.reached_goal() && outcome.went_over);
-            }
-            rates.push(successes as f32 / starts as f32);
-        }
+        let outcomes = {
+            let network = Network::from_bytes(&weights).map_err(TrainError::Export)?;
+            TrainedController::new(network.clone()).map_err(TrainError::Export)?;
+            let factory = |_: Segment, _: u64| -> Box<dyn crate::eval::Controller + '_> {
+                Box::new(TrainedController::new(network.clone()).expect("validated just above"))
+            };
+            run_episodes(&self.spec.scenario, &self.spec.segments, c.select_starts_per_segment, selection_seed(c.seed), &factory)?
+        };
+        let rates: Vec<f32> = self
+            .spec
+            .segments
+            .iter()
+            .map(|&segment| {
+                let climbed = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && o.went_over).count();
+                climbed as f32 / c.select_starts_per_segment as f32
+            })
+            .collect();
         let score = rates.iter().copied().fold(1.0, f32::min);
         let overall = rates.iter().sum::<f32>() / rates.len().max(1) as f32;
-        drop(controller);
+        self.run.selections.push(SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, worst_segment: score, all_segments: overall });
         if self.run.best.as_ref().is_none_or(|b| (score, overall) >= (b.score, b.overall)) {
             self.run.best = Some(BestNetwork { episode: self.run.episode, score, overall, weights });
         }
@@ -474,6 +634,27 @@ impl Trainer {
         Ok(())
     }
 
+    fn show_progress(&self, before: u64, wall_s: f64) {
+        let Some(bar) = &self.progress else { return };
+        let (avg, success) = recent_summary(&self.run.records);
+        let e = self.run.episode;
+        let t = self.timing;
+        let status = format!(
+            "avg100 reward {avg:7.1} | goal {:5.1}% | {:.0} steps/s | updates {} | rounds: collect {:.0}%, learn {:.0}% of {:.0} s",
+            success * 100.0,
+            self.run.env_steps as f64 / wall_s.max(1e-9),
+            self.agent.updates(),
+            100.0 * t.collect_s / t.round_s.max(1e-9),
+            100.0 * t.learn_s / t.round_s.max(1e-9),
+            t.round_s
+        );
+        bar.set_position(e);
+        if bar.is_hidden() && crossed(before, e, LOG_EVERY_EPISODES) {
+            eprintln!("episode {e}/{}: {status} | {wall_s:.0} s", self.spec.config.episodes);
+        }
+        bar.set_message(status);
+    }
+
     /// Writes the burn records and the run state; the state file is written last and renamed
     /// into place, so a run killed mid-checkpoint resumes from the previous one.
     pub fn checkpoint(&mut self) -> Result<(), TrainError> {
@@ -482,8 +663,13 @@ impl Trainer {
         let io = |path: &Path, source| TrainError::Io { path: path.display().to_string(), source };
         std::fs::create_dir_all(&staging).map_err(|e| io(&staging, e))?;
         self.agent.save(&staging)?;
-        self.run.explore_rng = RngState::of(&self.explore_rng);
         self.run.sample_rng = RngState::of(&self.sample_rng);
+        self.run.next_index = self.slots.iter().map(|s| s.next_index).collect();
+        self.run.in_flight = self
+            .slots
+            .iter()
+            .map(|s| s.episode.as_ref().map(|ep| InFlight { index: ep.index, actions: ep.actions.clone(), explore_rng: RngState::of(&ep.explore_rng) }))
+            .collect();
         let bytes = postcard::to_stdvec(&self.run).map_err(|e| TrainError::State { path: staging.display().to_string(), message: e.to_string() })?;
         std::fs::write(staging.join(STATE_FILE), bytes).map_err(|e| io(&staging, e))?;
         if dir.exists() {
@@ -491,6 +677,14 @@ impl Trainer {
         }
         std::fs::rename(&staging, &dir).map_err(|e| io(&dir, e))
     }
+}
+
+/// The acting copy, once warm-up has ended.
+fn acting_network(run: &RunState) -> Result<Option<Network<'_>>, TrainError> {
+    if run.normaliser.is_none() || run.acting.is_empty() {
+        return Ok(None);
+    }
+    Network::from_bytes(&run.acting).map(Some).map_err(TrainError::Export)
 }
 
 fn load_state(path: &Path) -> Result<RunState, TrainError> {

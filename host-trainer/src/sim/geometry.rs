@@ -76,7 +76,7 @@ pub const SPHERE_FRICTION: f32 = 0.85;
 /// sphere back under the centre of mass in 10% of 300 D3 starts with straight driving, 6% with 8 /s
 /// (`sim_probe segment_rates`); turning first still climbs over (`sim_probe climb_search`).
 pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 8.0;
-/// Ground friction; pairs combine with `min`, so the track-ground pair has the track's 0.85.
+/// Ground friction (`ground.friction`); pairs combine with `min`, so the track-ground pair has the track's 0.85.
 pub const GROUND_FRICTION: f32 = 1.0;
 /// Physics rate.
 pub const PHYSICS_RATE_HZ: f32 = 250.0;

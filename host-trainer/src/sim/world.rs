@@ -83,14 +83,14 @@ impl SimWorld {
         physics.insert_collider(
             ColliderBuilder::cuboid(GROUND_HALF_EXTENT_M, GROUND_HALF_EXTENT_M, GROUND_HALF_THICKNESS_M)
                 .translation(Vector::new(0.0, 0.0, -GROUND_HALF_THICKNESS_M))
-                .friction(geometry::GROUND_FRICTION)
+                .friction(scenario.ground.friction)
                 .friction_combine_rule(CoefficientCombineRule::Min),
             None,
         );
 
         let rotation = Quat::from_euler(EulerRot::ZYX, task.start_yaw_rad, task.start_pitch_rad, task.start_roll_rad);
         let mass = MassProperties::new(
-            Vector::new(robot_params.com_x_m, 0.0, robot_params.com_z_m),
+            Vector::new(robot_params.com_x_m, robot_params.com_y_m, robot_params.com_z_m),
             robot_params.mass_kg,
             geometry::robot_principal_inertia(robot_params),
         );

@@ -1,0 +1,221 @@
+//! Domain randomisation: the `[randomize]` section of a scenario file.
+//!
+//! Each physical key gets a range `[min, max]` drawn uniformly once per episode; the observation
+//! gets Gaussian noise per step and a bias drawn per episode, per state field; the track command
+//! can arrive 0..=N control steps late. A draw depends only on the generator it is given, so an
+//! episode's seed fixes its world. [`crate::scenario::Scenario::with_draw`] applies a draw.
+//!
+//! ```toml
+//! [randomize.sphere]
+//! radius_m = [0.030, 0.040]
+//! [randomize.observation_noise_std]
+//! yaw_rad = 0.005
+//! [randomize]
+//! command_latency_steps = [0, 1]
+//! ```
+
+use std::collections::BTreeMap;
+
+use policy_core::{OBS_LEN, observation::FIELD_NAMES};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// Scenario sections whose numeric keys may be randomised, in draw order.
+pub const SECTIONS: [&str; 5] = ["robot", "sphere", "ground", "task", "physics"];
+
+/// Longest command latency accepted, in control steps (1 s at the paper's 0.1 s step).
+pub const MAX_LATENCY_STEPS: u32 = 10;
+
+/// `[min, max]`, both included.
+pub type Range = [f32; 2];
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Randomization {
+    pub robot: BTreeMap<String, Range>,
+    pub sphere: BTreeMap<String, Range>,
+    pub ground: BTreeMap<String, Range>,
+    pub task: BTreeMap<String, Range>,
+    pub physics: BTreeMap<String, Range>,
+    /// Standard deviation of the Gaussian noise added to a state field at every step.
+    pub observation_noise_std: BTreeMap<String, f32>,
+    /// A bias drawn once per episode, uniformly in `[-b, b]`, added to a state field.
+    pub observation_bias: BTreeMap<String, f32>,
+    /// The action chosen at step t drives the tracks from step t + L, L drawn in this range.
+    pub command_latency_steps: [u32; 2],
+}
+
+/// One episode's drawn world: what [`Randomization::draw`] picked.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Draw {
+    /// `section.key` -> drawn value.
+    pub values: BTreeMap<String, f32>,
+    /// Per state field (`FIELD_NAMES` order) bias for this episode.
+    pub observation_bias: [f32; OBS_LEN],
+    pub command_latency_steps: u32,
+    /// Every draw of this reset left the sphere nowhere to rest: the episode ran in the nominal
+    /// world (only combined extremes can do that; single extremes are refused when loading).
+    pub rejected: bool,
+}
+
+impl Draw {
+    /// This draw pulled toward the nominal world: `width` 0 is the nominal world, 1 the draw as it
+    /// is. `nominal(key)` gives a key's nominal value.
+    pub fn narrowed(mut self, width: f32, randomize: &Randomization, nominal: impl Fn(&str) -> f32) -> Draw {
+        if width >= 1.0 {
+            return self;
+        }
+        for (key, value) in self.values.iter_mut() {
+            let centre = nominal(key);
+            *value = centre + width * (*value - centre);
+        }
+        for bias in &mut self.observation_bias {
+            *bias *= width;
+        }
+        let lo = randomize.command_latency_steps[0];
+        self.command_latency_steps = lo + ((self.command_latency_steps - lo) as f32 * width).round() as u32;
+        self
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("randomize.{key}: {message}")]
+pub struct RandomizeError {
+    /// The offending key, e.g. `sphere.radius_m`.
+    pub key: String,
+    pub message: String,
+}
+
+impl Randomization {
+    /// Every `(section.key, range)` in draw order.
+    pub fn ranges(&self) -> impl Iterator<Item = (String, Range)> + '_ {
+        let sections = [&self.robot, &self.sphere, &self.ground, &self.task, &self.physics];
+        SECTIONS.into_iter().zip(sections).flat_map(|(section, keys)| keys.iter().map(move |(k, r)| (format!("{section}.{k}"), *r)))
+    }
+
+    /// Checks what can be checked without the scenario: ordered finite ranges, known state
+    /// fields, non-negative noise, a bounded latency. The scenario checks the keys themselves.
+    pub fn validate(&self) -> Result<(), RandomizeError> {
+        let fail = |key: &str, message: String| Err(RandomizeError { key: key.to_string(), message });
+        for (key, [min, max]) in self.ranges() {
+            if !(min.is_finite() && max.is_finite()) {
+                return fail(&key, format!("[{min}, {max}] must be finite numbers"));
+            }
+            if min > max {
+                return fail(&key, format!("min {min} > max {max}"));
+            }
+        }
+        for (table, name) in [(&self.observation_noise_std, "observation_noise_std"), (&self.observation_bias, "observation_bias")] {
+            for (field, &value) in table {
+                let key = format!("{name}.{field}");
+                if field_index(field).is_none() {
+                    return fail(&key, format!("unknown state field; expected one of {}", FIELD_NAMES.join(", ")));
+                }
+                if !(value.is_finite() && value >= 0.0) {
+                    return fail(&key, format!("{value} must be a finite number >= 0"));
+                }
+            }
+        }
+        let [lo, hi] = self.command_latency_steps;
+        if lo > hi {
+            return fail("command_latency_steps", format!("min {lo} > max {hi}"));
+        }
+        if hi > MAX_LATENCY_STEPS {
+            return fail("command_latency_steps", format!("max {hi} exceeds {MAX_LATENCY_STEPS} control steps"));
+        }
+        Ok(())
+    }
+
+    /// One episode's world. Draws every range in [`Randomization::ranges`] order, then the
+    /// biases in field order, then the latency, so a seed always gives the same world.
+    pub fn draw(&self, rng: &mut impl Rng) -> Draw {
+        let values = self.ranges().map(|(key, [min, max])| (key, uniform(rng, min, max))).collect();
+        let mut observation_bias = [0.0; OBS_LEN];
+        for (i, bias) in observation_bias.iter_mut().enumerate() {
+            let b = self.observation_bias.get(FIELD_NAMES[i]).copied().unwrap_or(0.0);
+            *bias = uniform(rng, -b, b);
+        }
+        let [lo, hi] = self.command_latency_steps;
+        Draw { values, observation_bias, command_latency_steps: rng.random_range(lo..=hi), rejected: false }
+    }
+
+    /// Per-field noise standard deviations, in `FIELD_NAMES` order.
+    pub fn noise_std(&self) -> [f32; OBS_LEN] {
+        std::array::from_fn(|i| self.observation_noise_std.get(FIELD_NAMES[i]).copied().unwrap_or(0.0))
+    }
+}
+
+/// Uniform in `[min, max]`; a degenerate range still consumes one draw, so adding a key never
+/// shifts the draws of keys before it.
+fn uniform(rng: &mut impl Rng, min: f32, max: f32) -> f32 {
+    let u: f32 = rng.random();
+    (min + (max - min) * u).clamp(min, max)
+}
+
+/// A standard normal sample (Box-Muller: rand 0.9 without rand_distr has none).
+pub fn standard_normal(rng: &mut impl Rng) -> f32 {
+    let u1: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+}
+
+fn field_index(name: &str) -> Option<usize> {
+    FIELD_NAMES.iter().position(|f| *f == name)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn sample() -> Randomization {
+        toml::from_str(
+            "command_latency_steps = [0, 2]\n[sphere]\nradius_m = [0.03, 0.04]\nfriction = [0.6, 1.1]\n[robot]\ncom_x_m = [-0.015, 0.005]\n\
+             [observation_bias]\nyaw_rad = 0.02\n[observation_noise_std]\nx_m = 0.001",
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn draws_are_deterministic_by_seed_and_inside_their_ranges() {
+        let r = sample();
+        r.validate().unwrap();
+        let a = r.draw(&mut ChaCha8Rng::seed_from_u64(7));
+        assert_eq!(a, r.draw(&mut ChaCha8Rng::seed_from_u64(7)));
+        assert_ne!(a, r.draw(&mut ChaCha8Rng::seed_from_u64(8)));
+        for seed in 0..500 {
+            let d = r.draw(&mut ChaCha8Rng::seed_from_u64(seed));
+            for (key, [min, max]) in r.ranges() {
+                let v = d.values[&key];
+                assert!((min..=max).contains(&v), "{key} = {v} outside [{min}, {max}]");
+            }
+            assert!(d.observation_bias[8].abs() <= 0.02 && d.observation_bias[0] == 0.0);
+            assert!(d.command_latency_steps <= 2);
+        }
+    }
+
+    #[test]
+    fn bad_ranges_are_refused_by_key() {
+        let bad: Randomization = toml::from_str("[sphere]\nradius_m = [0.04, 0.03]").unwrap();
+        let e = bad.validate().unwrap_err();
+        assert_eq!(e.key, "sphere.radius_m");
+        assert!(e.to_string().contains("min 0.04 > max 0.03"), "{e}");
+        let bad: Randomization = toml::from_str("[observation_bias]\nyaw = 0.1").unwrap();
+        assert_eq!(bad.validate().unwrap_err().key, "observation_bias.yaw");
+        let bad: Randomization = toml::from_str("[observation_noise_std]\nyaw_rad = -0.1").unwrap();
+        assert_eq!(bad.validate().unwrap_err().key, "observation_noise_std.yaw_rad");
+        let bad: Randomization = toml::from_str("command_latency_steps = [3, 1]").unwrap();
+        assert_eq!(bad.validate().unwrap_err().key, "command_latency_steps");
+        assert!(toml::from_str::<Randomization>("[spheres]\nradius_m = [0.03, 0.04]").unwrap_err().to_string().contains("spheres"));
+    }
+
+    #[test]
+    fn standard_normal_has_unit_spread() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let xs: Vec<f32> = (0..20_000).map(|_| standard_normal(&mut rng)).collect();
+        let mean = xs.iter().sum::<f32>() / xs.len() as f32;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f32>() / xs.len() as f32;
+        assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {mean}, variance {var}");
+    }
+}

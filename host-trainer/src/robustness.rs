@@ -1,0 +1,148 @@
+//! `robustness`: a policy on each single-parameter extreme of a randomised scenario's ranges.
+//!
+//! Every range's minimum and maximum becomes a fixed world of its own (everything else nominal,
+//! no noise), and so do the largest command latency and the observation noise alone. A policy
+//! that is good on average over the draws can still fail at one edge; this table shows which.
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use crate::env::Segment;
+use crate::eval::{ControllerFactory, EvalReport, load_scenario_or, run_episodes, write_json};
+use crate::randomize::Randomization;
+use crate::scenario::Scenario;
+
+/// One fixed world at an edge of the ranges.
+#[derive(Debug, Clone)]
+pub struct Extreme {
+    /// What was set, e.g. `sphere.radius_m = 0.04`.
+    pub name: String,
+    pub scenario: Scenario,
+}
+
+/// The single-parameter extremes of `scenario`'s `[randomize]` section (none without one).
+pub fn single_extremes(scenario: &Scenario) -> Vec<Extreme> {
+    let Some(randomize) = &scenario.randomize else { return Vec::new() };
+    let nominal = scenario.nominal();
+    let mut extremes: Vec<Extreme> = randomize
+        .ranges()
+        .flat_map(|(key, range)| range.map(|value| (key.clone(), value)))
+        .map(|(key, value)| Extreme {
+            name: format!("{key} = {value}"),
+            scenario: nominal.with_values([(key.as_str(), value)]).expect("keys checked when the scenario loaded"),
+        })
+        .collect();
+    let max_latency = randomize.command_latency_steps[1];
+    if max_latency > 0 {
+        let latency = Randomization { command_latency_steps: [max_latency; 2], ..Randomization::default() };
+        extremes.push(Extreme { name: format!("command_latency_steps = {max_latency}"), scenario: Scenario { randomize: Some(latency), ..nominal.clone() } });
+    }
+    if !randomize.observation_noise_std.is_empty() {
+        let noise = Randomization { observation_noise_std: randomize.observation_noise_std.clone(), ..Randomization::default() };
+        extremes.push(Extreme { name: "observation noise (no bias)".into(), scenario: Scenario { randomize: Some(noise), ..nominal } });
+    }
+    extremes
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ExtremeReport {
+    pub name: String,
+    /// Lowest and mean per-segment goal rate.
+    pub worst_reached: f64,
+    pub mean_reached: f64,
+    pub segments: Vec<crate::eval::SegmentReport>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RobustnessReport {
+    pub episodes_per_segment: u32,
+    pub seed: u64,
+    pub extremes: Vec<ExtremeReport>,
+    /// The lowest `worst_reached` of all extremes.
+    pub worst_reached: f64,
+}
+
+/// Runs `make_controller` on every extreme of `scenario`.
+pub fn measure(scenario: &Scenario, episodes_per_segment: u32, seed: u64, make_controller: &ControllerFactory<'_>) -> Result<RobustnessReport, crate::env::EnvError> {
+    let mut extremes = Vec::new();
+    for extreme in single_extremes(scenario) {
+        let outcomes = run_episodes(&extreme.scenario, &Segment::ALL, episodes_per_segment, seed, make_controller)?;
+        let report = EvalReport::from_outcomes(&Segment::ALL, &outcomes);
+        let rates: Vec<f64> = report.segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).collect();
+        extremes.push(ExtremeReport {
+            name: extreme.name,
+            worst_reached: rates.iter().copied().fold(1.0, f64::min),
+            mean_reached: rates.iter().sum::<f64>() / rates.len().max(1) as f64,
+            segments: report.segments,
+        });
+    }
+    let worst_reached = extremes.iter().map(|e| e.worst_reached).fold(1.0, f64::min);
+    Ok(RobustnessReport { episodes_per_segment, seed, extremes, worst_reached })
+}
+
+impl RobustnessReport {
+    pub fn table(&self) -> String {
+        let mut out = format!("{:<44}{:>8}{:>8}   D1-D5 reached of {}\n", "extreme", "mean", "worst", self.episodes_per_segment);
+        for e in &self.extremes {
+            let per_segment: String = e.segments.iter().map(|s| format!("{:>4}", s.reached)).collect();
+            out += &format!("{:<44}{:>7.1}%{:>7.1}%   {per_segment}\n", e.name, e.mean_reached * 100.0, e.worst_reached * 100.0);
+        }
+        out + &format!("worst segment over all extremes: {:.1}%\n", self.worst_reached * 100.0)
+    }
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RobustnessArgs {
+    /// Trained policy file (default: the shipped f32 policy).
+    #[arg(long)]
+    pub policy: Option<PathBuf>,
+    /// With the shipped policy: its int8 file.
+    #[arg(long, conflicts_with = "policy")]
+    pub int8: bool,
+    /// Randomised scenario whose ranges give the extremes (default: scenarios/randomized.toml).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Starts per segment in each extreme world.
+    #[arg(long, default_value_t = 40)]
+    pub episodes_per_segment: u32,
+    /// Base seed of the starts (as `eval`'s).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Where to write the JSON report.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(args: &RobustnessArgs) -> Result<(), Box<dyn std::error::Error>> {
+    let scenario = load_scenario_or(args.scenario.as_deref(), Scenario::randomized)?;
+    if scenario.randomize.is_none() {
+        return Err(format!("scenario {} has no [randomize] section: there are no extremes to try", args.scenario.as_deref().map_or("(built-in)".into(), |p| p.display().to_string())).into());
+    }
+    let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
+    let factory = crate::trained::PolicyFile::load(&path)?.controller_factory();
+    let report = measure(&scenario, args.episodes_per_segment, args.seed, &factory)?;
+    if let Some(json) = &args.json {
+        write_json(json, &report).map_err(|e| format!("cannot write {}: {e}", json.display()))?;
+    }
+    print!("{}", report.table());
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_range_edge_is_one_world_with_everything_else_nominal() {
+        let scenario = Scenario::randomized();
+        let extremes = single_extremes(&scenario);
+        let ranges = scenario.randomize.as_ref().unwrap().ranges().count();
+        assert_eq!(extremes.len(), 2 * ranges + 2, "two edges per range, the latency and the noise");
+        let radius = extremes.iter().find(|e| e.name == "sphere.radius_m = 0.04").expect("the largest sphere");
+        assert_eq!(radius.scenario.sphere.radius_m, 0.04);
+        assert_eq!(radius.scenario.robot, scenario.robot, "nothing else changes");
+        assert!(radius.scenario.randomize.is_none());
+        assert!(single_extremes(&Scenario::default()).is_empty());
+    }
+}
