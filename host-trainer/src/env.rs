@@ -516,6 +516,77 @@ mod tests {
         assert!("D6".parse::<Segment>().is_err());
     }
 
+    fn randomized() -> Scenario {
+        Scenario::randomized()
+    }
+
+    #[test]
+    fn a_seed_draws_the_same_world_and_the_same_episode() {
+        let mut env = Env::new(randomized()).unwrap();
+        let run = |env: &mut Env, seed: u64| {
+            let first = env.reset(seed, Start::Segment(Segment::D2));
+            let draw = env.draw().cloned().expect("a randomised scenario draws");
+            let steps: Vec<Observation> = (0..15).map(|k| env.step(Action::from_index(k % 9).unwrap()).observation).collect();
+            (first, draw, steps)
+        };
+        let a = run(&mut env, 11);
+        assert_eq!(a, run(&mut env, 11), "same seed, same world and trajectory");
+        let b = run(&mut env, 12);
+        assert_ne!(a.1, b.1, "another seed draws another world");
+        for seed in 0..40 {
+            env.reset(seed, Start::Segment(Segment::D3));
+            let draw = env.draw().unwrap();
+            for (key, [min, max]) in randomized().randomize.unwrap().ranges() {
+                let v = draw.values[&key];
+                assert!((min..=max).contains(&v), "{key} = {v} outside [{min}, {max}]");
+                assert_eq!(env.episode_scenario().value(&key), v, "{key} is in the episode's world");
+            }
+        }
+    }
+
+    #[test]
+    fn noise_and_bias_reach_the_observation_not_the_state() {
+        let mut env = Env::new(randomized()).unwrap();
+        env.reset(3, Start::EntryP(0.0));
+        let draw = env.draw().unwrap().clone();
+        let seen = env.step(Action::Forward).observation;
+        let truth = env.true_observation();
+        assert_ne!(seen, truth);
+        assert!((seen.entry_p_m - truth.entry_p_m - draw.observation_bias[12]).abs() < 1e-6, "p carries its bias, no noise");
+        assert_eq!(env.observation(), seen, "observation() repeats what the step returned");
+        // The nominal world has neither.
+        let mut nominal = Env::new(Scenario::default()).unwrap();
+        nominal.reset(3, Start::EntryP(0.0));
+        let seen = nominal.step(Action::Forward).observation;
+        assert_eq!(seen, nominal.true_observation());
+        assert!(nominal.draw().is_none());
+    }
+
+    #[test]
+    fn a_latency_of_one_step_applies_each_action_one_step_late() {
+        let latency = |steps: u32| Scenario {
+            randomize: Some(crate::randomize::Randomization { command_latency_steps: [steps; 2], ..Default::default() }),
+            ..Scenario::default()
+        };
+        let (mut late, mut prompt) = (Env::new(latency(1)).unwrap(), Env::new(Scenario::default()).unwrap());
+        late.reset(0, Start::EntryP(0.0));
+        prompt.reset(0, Start::EntryP(0.0));
+        let first = late.step(Action::Forward).info;
+        let prompt_stop = prompt.step(Action::Stop).info;
+        assert_eq!(first.drive_rad_s, prompt_stop.drive_rad_s, "the first step still runs the stop the drives start with");
+        let second = late.step(Action::SpinCcw).info;
+        let prompt_forward = prompt.step(Action::Forward).info;
+        assert_eq!(second.drive_rad_s, prompt_forward.drive_rad_s, "then the forward chosen a step earlier");
+    }
+
+    #[test]
+    fn a_start_with_nowhere_to_rest_is_refused_by_key() {
+        let mut scenario = randomized();
+        scenario.randomize.as_mut().unwrap().task.insert("start_z_m".into(), [0.14, 0.40]);
+        let e = Env::new(scenario).err().expect("refused").to_string();
+        assert!(e.contains("randomize.task.start_z_m") && e.contains("0.4"), "{e}");
+    }
+
     #[test]
     fn footprint_exit_edges() {
         let mut t = FootprintTracker::new(0.2, 0.11, Vector::new(0.15, 0.0, 0.0));

@@ -379,6 +379,59 @@ mod tests {
     }
 
     #[test]
+    fn randomized_file_keeps_the_default_world_and_its_ranges_hold_it() {
+        let randomized = Scenario::from_file(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/randomized.toml"))).unwrap();
+        assert_eq!(randomized, Scenario::randomized(), "the built-in copy is the file");
+        assert_eq!(randomized.nominal(), Scenario::default(), "only [randomize] differs from the default");
+        let r = randomized.randomize.as_ref().unwrap();
+        // The floor on each range: at least this wide around the default.
+        let covers = |key: &str, lo: f32, hi: f32| {
+            let [min, max] = r.ranges().find(|(k, _)| k == key).unwrap_or_else(|| panic!("{key} is not randomised")).1;
+            assert!(min <= lo + 1e-6 && max >= hi - 1e-6, "{key} = [{min}, {max}] does not cover [{lo}, {hi}]");
+        };
+        covers("sphere.radius_m", 0.030, 0.040);
+        for key in ["sphere.friction", "robot.track_friction", "robot.belly_friction"] {
+            covers(key, 0.7 * 0.85, 1.3 * 0.85);
+        }
+        covers("ground.friction", 0.7, 1.3);
+        covers("sphere.density_kg_m3", 1500.0, 4500.0);
+        covers("sphere.rolling_damping_per_s", 4.0, 12.0);
+        covers("robot.mass_kg", 2.55, 3.45);
+        covers("robot.com_x_m", -0.015, 0.005);
+        covers("robot.com_y_m", -0.005, 0.005);
+        covers("robot.motor_time_constant_s", 0.03, 0.1);
+        covers("task.start_x_m", -0.245, -0.225);
+        covers("task.start_y_m", -0.01, 0.01);
+        covers("task.start_yaw_rad", -0.05, 0.05);
+    }
+
+    #[test]
+    fn bad_randomize_sections_name_the_key() {
+        let refusal = |text: &str| toml::from_str::<Scenario>(text).unwrap().validate().unwrap_err().to_string();
+        let e = refusal("[randomize.sphere]\nradius_m = [0.04, 0.03]");
+        assert!(e.contains("randomize.sphere.radius_m") && e.contains("min 0.04 > max 0.03"), "{e}");
+        let e = refusal("[randomize.sphere]\nradius_m = [-0.01, 0.03]");
+        assert!(e.contains("randomize.sphere.radius_m") && e.contains("-0.01"), "a negative radius: {e}");
+        let e = refusal("[randomize.sphere]\nradius = [0.03, 0.04]");
+        assert!(e.contains("randomize.sphere.radius") && e.contains("not a real-valued key"), "{e}");
+        let e = refusal("[randomize.task]\nmax_steps = [100, 200]");
+        assert!(e.contains("randomize.task.max_steps"), "an integer key: {e}");
+        let e = refusal("[randomize.robot]\nmotor_time_constant_s = [0.0, 0.1]");
+        assert!(e.contains("randomize.robot.motor_time_constant_s"), "{e}");
+        let e = refusal("[randomize.observation_bias]\nspeed = 0.1");
+        assert!(e.contains("randomize.observation_bias.speed"), "{e}");
+    }
+
+    #[test]
+    fn with_values_sets_one_key_and_keeps_the_rest() {
+        let s = Scenario::default().with_values([("sphere.radius_m", 0.04), ("ground.friction", 0.5)]).unwrap();
+        assert_eq!((s.sphere.radius_m, s.ground.friction), (0.04, 0.5));
+        assert_eq!(s.robot, RobotParams::default());
+        assert_eq!(Scenario::default().value("robot.com_x_m"), geo::COM_X_M);
+        assert!(Scenario::default().value("robot.nothing").is_nan());
+    }
+
+    #[test]
     fn missing_file_is_a_read_error() {
         let e = Scenario::from_file(Path::new("/nonexistent/scenario.toml")).unwrap_err();
         assert!(matches!(e, ScenarioError::Read { .. }), "{e}");
