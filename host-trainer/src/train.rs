@@ -35,6 +35,9 @@ pub struct TrainArgs {
     /// copies its policy files into --out and writes the per-seed table (seeds.json).
     #[arg(long, value_delimiter = ',', num_args = 1..)]
     pub seeds: Vec<u64>,
+    /// With --seeds: held-out starts per segment each run is judged on (randomised and nominal).
+    #[arg(long, default_value_t = SEED_PICK_STARTS_PER_SEGMENT)]
+    pub pick_starts_per_segment: u32,
     /// Overrides the config's episode count.
     #[arg(long)]
     pub episodes: Option<u64>,
@@ -199,8 +202,8 @@ pub struct SeedRow {
     pub env_steps_per_s: f64,
     pub selected_episode: Option<u64>,
     /// The run's training scenario, held-out starts: the pick.
-    pub randomized: crate::eval::EvalReport,
-    pub nominal: crate::eval::EvalReport,
+    pub randomized: Vec<crate::eval::SegmentReport>,
+    pub nominal: Vec<crate::eval::SegmentReport>,
     /// Lowest per-segment goal rates.
     pub randomized_worst_reached: f64,
     pub nominal_worst_reached: f64,
@@ -224,8 +227,8 @@ fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Res
         let config = DqnConfig { seed, ..config.clone() };
         let summary = train_one(args, &config, scenario, Segment::ALL.to_vec(), dir.clone())?;
         report(&summary);
-        let randomized = held_out_report(scenario, &summary.files.f32_path)?;
-        let nominal = held_out_report(&scenario.nominal(), &summary.files.f32_path)?;
+        let randomized = held_out_report(scenario, &summary.files.f32_path, args.pick_starts_per_segment)?;
+        let nominal = held_out_report(&scenario.nominal(), &summary.files.f32_path, args.pick_starts_per_segment)?;
         let (randomized_worst_reached, nominal_worst_reached) = (worst_reached(&randomized), worst_reached(&nominal));
         rows.push(SeedRow {
             seed,
@@ -249,7 +252,7 @@ fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Res
         let (from, to) = (best.dir.join(file), args.out.join(file));
         std::fs::copy(&from, &to).map_err(|source| TrainCommandError::Write { path: to.display().to_string(), source })?;
     }
-    let table = SeedTable { starts_per_segment: SEED_PICK_STARTS_PER_SEGMENT, best_seed: best.seed, seeds_meeting_nominal_target: rows.iter().filter(|r| r.meets_nominal_target).count(), rows };
+    let table = SeedTable { starts_per_segment: args.pick_starts_per_segment, best_seed: best.seed, seeds_meeting_nominal_target: rows.iter().filter(|r| r.meets_nominal_target).count(), rows };
     let path = args.out.join("seeds.json");
     crate::eval::write_json(&path, &table).map_err(|source| TrainCommandError::Write { path: path.display().to_string(), source })?;
     print!("{}", seed_table_text(&table));
@@ -257,23 +260,23 @@ fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Res
 }
 
 /// The f32 policy in `path` on the held-out starts of `scenario`.
-fn held_out_report(scenario: &Scenario, path: &std::path::Path) -> Result<crate::eval::EvalReport, TrainCommandError> {
+fn held_out_report(scenario: &Scenario, path: &std::path::Path, starts: u32) -> Result<Vec<crate::eval::SegmentReport>, TrainCommandError> {
     let factory = crate::trained::PolicyFile::load(path)?.controller_factory();
-    let outcomes = crate::eval::run_episodes(scenario, &Segment::ALL, SEED_PICK_STARTS_PER_SEGMENT, SEED_PICK_EVAL_SEED, &factory)?;
-    Ok(crate::eval::EvalReport::from_outcomes(&Segment::ALL, &outcomes))
+    let outcomes = crate::eval::run_episodes(scenario, &Segment::ALL, starts, SEED_PICK_EVAL_SEED, &factory)?;
+    Ok(crate::eval::EvalReport::from_outcomes(&Segment::ALL, &outcomes).segments)
 }
 
-fn worst_reached(report: &crate::eval::EvalReport) -> f64 {
-    report.segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).fold(1.0, f64::min)
+fn worst_reached(segments: &[crate::eval::SegmentReport]) -> f64 {
+    segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).fold(1.0, f64::min)
 }
 
-fn mean_reached(report: &crate::eval::EvalReport) -> f64 {
-    report.segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).sum::<f64>() / report.segments.len().max(1) as f64
+fn mean_reached(segments: &[crate::eval::SegmentReport]) -> f64 {
+    segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).sum::<f64>() / segments.len().max(1) as f64
 }
 
 /// The per-seed table as text: goal rate per segment, randomised and nominal.
 pub fn seed_table_text(table: &SeedTable) -> String {
-    let rates = |r: &crate::eval::EvalReport| r.segments.iter().map(|s| format!("{:>4}", s.reached)).collect::<Vec<_>>().join("");
+    let rates = |segments: &[crate::eval::SegmentReport]| segments.iter().map(|s| format!("{:>4}", s.reached)).collect::<Vec<_>>().join("");
     let mut out = format!("seed  randomized D1-D5 reached   nominal D1-D5 reached   wall_s  steps/s  (of {} starts per segment)\n", table.starts_per_segment);
     for r in &table.rows {
         let mark = if r.seed == table.best_seed { " <- shipped" } else { "" };

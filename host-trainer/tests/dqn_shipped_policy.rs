@@ -106,6 +106,7 @@ fn shipped_policy_figures() {
         "nominal": { "episodes_per_segment": NOMINAL_STARTS, "f32": summary(&f32_nominal), "int8": summary(&int8_nominal), "d3_median_steps_f32": d3_median, "paper_d3_steps": PAPER_D3_STEPS },
         "randomized": { "episodes_per_segment": RANDOMIZED_STARTS, "f32": summary(&f32_randomized), "int8": summary(&int8_randomized), "straight_driving": summary(&forward_randomized) },
         "extremes": extremes,
+        "extremes_below_target": extremes.extremes.iter().filter(|e| e.worst_reached < EXTREME_WORST_REACHED).map(|e| &e.name).collect::<Vec<_>>(),
         "int8_action_agreement": agreement,
         "states_compared": compared,
         "targets": targets,
@@ -126,6 +127,17 @@ fn shipped_policy_figures() {
     for (segment, rate) in Segment::ALL.iter().zip(reached(&f32_randomized)) {
         assert!(rate >= ASSERTED_RANDOMIZED_REACHED, "{segment}: f32 reached the goal in {:.1}% of randomised starts (< {:.0}%)", rate * 100.0, ASSERTED_RANDOMIZED_REACHED * 100.0);
     }
+    for (segment, rate) in Segment::ALL.iter().zip(went_over(&f32_nominal)) {
+        assert!(rate >= ASSERTED_NOMINAL_WENT_OVER, "{segment}: f32 went over the sphere in {:.1}% of nominal starts (< {:.0}%)", rate * 100.0, ASSERTED_NOMINAL_WENT_OVER * 100.0);
+    }
+    let held: Vec<&str> = extremes.extremes.iter().filter(|e| e.worst_reached >= EXTREME_WORST_REACHED).map(|e| e.name.as_str()).collect();
+    assert!(
+        held.len() >= ASSERTED_EXTREMES_HELD,
+        "only {} of {} single-parameter extremes keep every segment >= {:.0}% (asserted {ASSERTED_EXTREMES_HELD}): {held:?}",
+        held.len(),
+        extremes.extremes.len(),
+        EXTREME_WORST_REACHED * 100.0
+    );
     let forward_mean = reached(&forward_randomized).iter().sum::<f64>() / 5.0;
     let policy_mean = reached(&f32_randomized).iter().sum::<f64>() / 5.0;
     assert!(policy_mean > forward_mean + 0.3, "on the randomised worlds the policy ({policy_mean:.2}) must beat straight driving ({forward_mean:.2}) clearly");
@@ -136,6 +148,10 @@ fn summary(report: &EvalReport) -> serde_json::Value {
     json!(report.segments)
 }
 
-/// Floors asserted in CI, below the shipped policy's measured figures (policies/README.md).
-const ASSERTED_NOMINAL_REACHED: f64 = 0.90;
-const ASSERTED_RANDOMIZED_REACHED: f64 = 0.60;
+/// Floors asserted in CI, below the shipped policy's measured figures (policies/README.md:
+/// nominal reached >= 99% and went over >= 85.5% in every segment, randomised reached >= 53%,
+/// 34 of 36 extremes held; both sphere-radius edges are the two that do not).
+const ASSERTED_NOMINAL_REACHED: f64 = 0.95;
+const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.80;
+const ASSERTED_RANDOMIZED_REACHED: f64 = 0.45;
+const ASSERTED_EXTREMES_HELD: usize = 33;

@@ -175,3 +175,35 @@ fn a_policy_file_that_does_not_fit_the_config_is_refused_by_name() {
     assert!(refusal(corrupt, Symmetry::Mirror).starts_with("init_policy"));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// `train --seeds`: one run per seed, a per-seed table, the best run's files in --out.
+#[test]
+fn several_seeds_are_trained_judged_on_held_out_starts_and_the_best_is_copied() {
+    let dir = scratch_dir("seeds");
+    let config_path = dir.join("tiny.toml");
+    std::fs::write(&config_path, "episodes = 6\nwarmup_steps = 200\nbatch_size = 16\nreplay_capacity = 5000\nparallel_envs = 3\nselect_every_episodes = 0\ncheckpoint_every_episodes = 6\n").unwrap();
+    let args = host_trainer::train::TrainArgs {
+        config: Some(config_path),
+        scenario: None,
+        segments: "all".into(),
+        out: dir.clone(),
+        resume: false,
+        seed: None,
+        seeds: vec![4, 5],
+        pick_starts_per_segment: 2,
+        episodes: None,
+        quiet: true,
+    };
+    host_trainer::train::run(&args).unwrap();
+    let table: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("seeds.json")).unwrap()).unwrap();
+    let rows = table["rows"].as_array().unwrap();
+    assert_eq!(rows.iter().map(|r| r["seed"].as_u64().unwrap()).collect::<Vec<_>>(), [4, 5]);
+    for row in rows {
+        assert_eq!(row["randomized"].as_array().unwrap().len(), 5, "every segment judged");
+        assert!(dir.join(format!("seed-{}", row["seed"])).join("policy.postcard").exists());
+    }
+    let best = table["best_seed"].as_u64().unwrap();
+    let shipped = std::fs::read(dir.join("policy.postcard")).unwrap();
+    assert_eq!(shipped, std::fs::read(dir.join(format!("seed-{best}/policy.postcard"))).unwrap(), "the best seed's file is in --out");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -21,8 +21,26 @@ segments = [s["segment"] for s in doc["segments"]]
 assert segments == ["D1", "D2", "D3", "D4", "D5"], segments
 for s in doc["segments"]:
     assert set(s) == {"segment", "episodes", "reached", "went_over", "median_steps_reached", "mean_return"}, s
+assert len(doc["episodes"]) == 20 and all(e["draw"] is None for e in doc["episodes"]), "nominal episodes draw nothing"
     assert s["episodes"] == 4 and 0 <= s["went_over"] <= s["episodes"] and 0 <= s["reached"] <= s["episodes"], s
 PY
+# Randomised worlds: every episode's drawn values are in the report and in replay's draw.json;
+# a bad range is refused with its key named.
+run eval --baseline forward --scenario host-trainer/scenarios/randomized.toml --episodes-per-segment 2 --seed 1 --json "$out/eval-randomized.json"
+run replay --baseline forward --scenario host-trainer/scenarios/randomized.toml --segment D3 --seed 1 --out "$out/replay-randomized"
+python3 - "$out/eval-randomized.json" "$out/replay-randomized/draw.json" <<'PY'
+import json, sys
+episodes = json.load(open(sys.argv[1]))["episodes"]
+assert len(episodes) == 10, len(episodes)
+for e in episodes:
+    assert "sphere.radius_m" in e["draw"]["values"] and 0.030 <= e["draw"]["values"]["sphere.radius_m"] <= 0.040, e
+assert "robot.com_x_m" in json.load(open(sys.argv[2]))["values"]
+PY
+printf '[randomize.sphere]\nradius_m = [0.04, 0.03]\n' > "$out/bad-range.toml"
+if run eval --scenario "$out/bad-range.toml" --episodes-per-segment 1 2> "$out/bad-range.err"; then
+    echo "a range with min > max was accepted" >&2; exit 1
+fi
+grep -q "randomize.sphere.radius_m: min 0.04 > max 0.03" "$out/bad-range.err"
 run replay --baseline forward --segment D3 --seed 1 --out "$out/replay-forward"
 run replay --script 0x20,5x8,7x10,0x162 --entry-p 0 --out "$out/replay-climb"
 for f in trajectory.csv top_view.png side_view.png actions.png; do
