@@ -37,7 +37,7 @@ fn trained_a_little(rng: &mut ChaCha8Rng, agent: &mut Agent, updates: usize) {
 #[test]
 fn export_round_trip_matches_burn_within_1e_5() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let mut agent = Agent::new(&DqnConfig::default(), D_IN, some_normaliser(&mut rng), 11);
+    let mut agent = Agent::new(&DqnConfig::paper(), D_IN, some_normaliser(&mut rng), 11);
     trained_a_little(&mut rng, &mut agent, 20);
     let bytes = agent.export(STACK_LEN).encode().unwrap();
     let network = Network::from_bytes(&bytes).unwrap();
@@ -56,7 +56,7 @@ fn export_round_trip_matches_burn_within_1e_5() {
 #[test]
 fn target_network_changes_only_at_sync() {
     let mut rng = ChaCha8Rng::seed_from_u64(4);
-    let mut agent = Agent::new(&DqnConfig::default(), D_IN, Normaliser::identity(D_IN), 12);
+    let mut agent = Agent::new(&DqnConfig::paper(), D_IN, Normaliser::identity(D_IN), 12);
     assert_eq!(agent.export(STACK_LEN), agent.export_target(STACK_LEN), "a new agent starts with equal networks");
     let frozen = agent.export_target(STACK_LEN);
     trained_a_little(&mut rng, &mut agent, 5);
@@ -68,9 +68,9 @@ fn target_network_changes_only_at_sync() {
 
 #[test]
 fn same_seed_same_initial_weights() {
-    let a = Agent::new(&DqnConfig::default(), D_IN, Normaliser::identity(D_IN), 5).export(STACK_LEN);
-    let b = Agent::new(&DqnConfig::default(), D_IN, Normaliser::identity(D_IN), 5).export(STACK_LEN);
-    let c = Agent::new(&DqnConfig::default(), D_IN, Normaliser::identity(D_IN), 6).export(STACK_LEN);
+    let a = Agent::new(&DqnConfig::paper(), D_IN, Normaliser::identity(D_IN), 5).export(STACK_LEN);
+    let b = Agent::new(&DqnConfig::paper(), D_IN, Normaliser::identity(D_IN), 5).export(STACK_LEN);
+    let c = Agent::new(&DqnConfig::paper(), D_IN, Normaliser::identity(D_IN), 6).export(STACK_LEN);
     assert_eq!(a, b);
     assert_ne!(a, c);
 }
@@ -78,7 +78,7 @@ fn same_seed_same_initial_weights() {
 #[test]
 fn mirrored_network_answers_mirrored_states_with_mirrored_actions() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let agent = Agent::new(&DqnConfig::default(), D_IN, some_normaliser(&mut rng), 13);
+    let agent = Agent::new(&DqnConfig::paper(), D_IN, some_normaliser(&mut rng), 13);
     let original = agent.export(STACK_LEN);
     let mirrored = mirror_network(&original);
     let (a_bytes, m_bytes) = (original.encode().unwrap(), mirrored.encode().unwrap());

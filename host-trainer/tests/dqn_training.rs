@@ -79,19 +79,19 @@ fn a_short_run_on_randomised_worlds_beats_the_random_policy() {
 #[test]
 fn an_interrupted_run_resumes_as_the_same_run() {
     let straight_dir = scratch_dir("straight");
-    let straight = Trainer::new(spec(small_config(8), straight_dir.clone(), false)).unwrap().run(None).unwrap();
+    let straight = Trainer::new(spec(small_config(16), straight_dir.clone(), false)).unwrap().run(None).unwrap();
 
     let resumed_dir = scratch_dir("resumed");
     let stopped_at;
     {
         // Stopped at the end of the round in which the fifth episode finished, with episodes still
         // running in some worlds; the process state is dropped, only the files remain.
-        let mut first = Trainer::new(spec(small_config(8), resumed_dir.clone(), false)).unwrap();
+        let mut first = Trainer::new(spec(small_config(16), resumed_dir.clone(), false)).unwrap();
         first.run(Some(5)).unwrap();
         stopped_at = first.episode();
     }
-    assert!((5..8).contains(&stopped_at), "stopped mid-run, after {stopped_at} episodes");
-    let mut second = Trainer::new(spec(small_config(8), resumed_dir.clone(), true)).unwrap();
+    assert!((5..16).contains(&stopped_at), "stopped mid-run, after {stopped_at} episodes");
+    let mut second = Trainer::new(spec(small_config(16), resumed_dir.clone(), true)).unwrap();
     assert_eq!(second.episode(), stopped_at, "resumes where the checkpoint was taken");
     let resumed = second.run(None).unwrap();
 
@@ -100,7 +100,7 @@ fn an_interrupted_run_resumes_as_the_same_run() {
         assert_eq!((a.episode, a.steps, a.episode_return, a.mean_loss, a.updates), (b.episode, b.steps, b.episode_return, b.mean_loss, b.updates));
     }
     assert_eq!(resumed.network, straight.network, "same weights bit for bit");
-    assert!(Trainer::new(spec(DqnConfig { gamma: 0.5, ..small_config(8) }, resumed_dir.clone(), true)).is_err(), "a different config must not resume");
+    assert!(Trainer::new(spec(DqnConfig { gamma: 0.5, ..small_config(16) }, resumed_dir.clone(), true)).is_err(), "a different config must not resume");
     let _ = std::fs::remove_dir_all(straight_dir);
     let _ = std::fs::remove_dir_all(resumed_dir);
 }
