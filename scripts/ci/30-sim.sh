@@ -21,8 +21,8 @@ segments = [s["segment"] for s in doc["segments"]]
 assert segments == ["D1", "D2", "D3", "D4", "D5"], segments
 for s in doc["segments"]:
     assert set(s) == {"segment", "episodes", "reached", "went_over", "median_steps_reached", "mean_return"}, s
-assert len(doc["episodes"]) == 20 and all(e["draw"] is None for e in doc["episodes"]), "nominal episodes draw nothing"
     assert s["episodes"] == 4 and 0 <= s["went_over"] <= s["episodes"] and 0 <= s["reached"] <= s["episodes"], s
+assert len(doc["episodes"]) == 20 and all(e["draw"] is None for e in doc["episodes"]), "nominal episodes draw nothing"
 PY
 # Randomised worlds: every episode's drawn values are in the report and in replay's draw.json;
 # a bad range is refused with its key named.
