@@ -7,7 +7,7 @@
 use crate::bridge::{Bridge, run, spawn_bus_reader};
 use crate::bus::{CanBus, Received};
 use crate::command::{UdpCommandSender, spawn_udp_listener};
-use crate::config::{Config, ProtocolKind, SideConfig};
+use crate::config::{Config, DriveSafety, ProtocolKind, SideConfig};
 use crate::native::{self, CommandMode, RAD_S_PER_LSB};
 use policy_core::TrackCommand;
 use serde::Serialize;
@@ -61,6 +61,9 @@ fn bench_config(interface: &str) -> Config {
         heartbeat_timeout_ms: 60_000,
         udp_listen: Some("127.0.0.1:0".to_string()),
         cia402_velocity_units_per_rev_s: crate::config::CIA402_RPM_UNITS_PER_REV_S,
+        bridge_heartbeat_ms: DriveSafety::DEFAULT.bridge_heartbeat_ms,
+        drive_timeout_ms: DriveSafety::DEFAULT.drive_timeout_ms,
+        bridge_node_id: DriveSafety::DEFAULT.bridge_node_id,
         right: side,
         left: side,
     }

@@ -34,6 +34,10 @@ pub struct Stats {
     pub unknown_frames: u64,
     /// Transient send failures that were retried.
     pub send_retries: u64,
+    /// Drive faults that stopped both tracks.
+    pub drive_faults: u64,
+    /// Operator requests to clear the faults (the only fault resets the bridge ever sends).
+    pub fault_clears: u64,
 }
 
 /// Something the operator should hear about.
@@ -45,6 +49,9 @@ pub enum Event {
     HeartbeatLost { side: Side, node_id: u8, silent_for: Duration },
     HeartbeatBack { side: Side, node_id: u8 },
     DriveState { side: Side, state: DriveState },
+    /// A drive reported a fault: both tracks are stopped until the operator clears it.
+    DriveFault { side: Side, code: u32 },
+    FaultsCleared,
     BadFrame(DecodeError),
     SendRetry { error: String },
 }
@@ -64,6 +71,13 @@ impl std::fmt::Display for Event {
             ),
             Event::HeartbeatBack { side, node_id } => write!(f, "heartbeat back: {} drive (node {node_id})", side.name()),
             Event::DriveState { side, state } => write!(f, "{} drive state: {state:?}", side.name()),
+            Event::DriveFault { side, code } => write!(
+                f,
+                "{} drive fault (code 0x{code:X}): both tracks stopped; clear with `clear-faults` on stdin \
+                 (or restart with --clear-faults) once the cause is fixed",
+                side.name()
+            ),
+            Event::FaultsCleared => write!(f, "faults cleared on the operator's request; waiting for a fresh command"),
             Event::BadFrame(error) => write!(f, "ignored frame: {error}"),
             Event::SendRetry { error } => write!(f, "send failed ({error}), retrying"),
         }
@@ -89,6 +103,11 @@ pub struct Bridge {
     last_sent: Option<Instant>,
     started: Instant,
     drives: [DriveWatch; 2],
+    /// The latched fault that holds both tracks stopped.
+    fault: Option<(Side, u32)>,
+    /// `--clear-faults`: the first fault reported is cleared instead of latched (a drive left
+    /// faulted from before the bridge started).
+    clear_first_fault: bool,
     stats: Stats,
 }
 
@@ -107,8 +126,31 @@ impl Bridge {
             last_sent: None,
             started: now,
             drives: [DriveWatch::default(); 2],
+            fault: None,
+            clear_first_fault: false,
             stats: Stats::default(),
         }
+    }
+
+    /// The operator's `--clear-faults`: a fault the drives report at start-up is cleared once.
+    pub fn clear_faults_at_start(&mut self) {
+        self.clear_first_fault = true;
+    }
+
+    /// The drive fault holding the tracks stopped, if any.
+    pub fn fault(&self) -> Option<(Side, u32)> {
+        self.fault
+    }
+
+    /// The operator's request to clear the drives' faults; the tracks stay stopped until the
+    /// next fresh command.
+    pub fn clear_faults(&mut self, now: Instant, events: &mut Vec<Event>) -> Result<(), BusError> {
+        self.fault = None;
+        self.last_fresh = None;
+        self.stats.fault_clears += 1;
+        self.master.clear_faults();
+        events.push(Event::FaultsCleared);
+        self.send(self.setpoint(now), now, events)
     }
 
     pub fn config(&self) -> &Config {
@@ -141,6 +183,9 @@ impl Bridge {
 
     /// What the drives should do at `now`.
     pub fn setpoint(&self, now: Instant) -> Setpoint {
+        if self.fault.is_some() {
+            return Setpoint::Stop(StopReason::Fault);
+        }
         match self.last_fresh {
             None => Setpoint::Stop(StopReason::Idle),
             Some(at) if now.duration_since(at) >= self.config.watchdog_timeout() => Setpoint::Stop(StopReason::Watchdog),
@@ -194,9 +239,15 @@ impl Bridge {
                         node_id: self.config.bus().side(feedback.side).node_id,
                     });
                 }
+                let was_fault = matches!(watch.state, Some(DriveState::Fault(_)));
                 if let Some(state) = feedback.state.filter(|&state| watch.state != Some(state)) {
                     watch.state = Some(state);
                     events.push(Event::DriveState { side: feedback.side, state });
+                    // A drive entering fault stops both sides; a fault still reported after a
+                    // clear (the reset takes a moment) is not a new one.
+                    if let (DriveState::Fault(code), false) = (state, was_fault) {
+                        self.on_fault(feedback.side, code, now, events);
+                    }
                 }
             }
             Ok(None) => {}
@@ -208,6 +259,21 @@ impl Bridge {
                     events.push(Event::BadFrame(error));
                 }
             }
+        }
+    }
+
+    fn on_fault(&mut self, side: Side, code: u32, now: Instant, events: &mut Vec<Event>) {
+        if std::mem::take(&mut self.clear_first_fault) {
+            // The operator's --clear-faults; errors of this send surface at the next tick.
+            let _ = self.clear_faults(now, events);
+            return;
+        }
+        if self.fault.is_none() {
+            self.fault = Some((side, code));
+            self.stats.drive_faults += 1;
+            events.push(Event::DriveFault { side, code });
+            // Send the fault stop at the next tick, without waiting for the command period.
+            self.last_sent = None;
         }
     }
 
@@ -257,6 +323,8 @@ impl Bridge {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Input {
     Command(TrackCommand),
+    /// The operator's request to clear the drives' faults.
+    ClearFaults,
     Bus(Received),
     /// The bus reader failed.
     BusFailed(String),
@@ -314,6 +382,7 @@ pub fn run(
         let wait = bridge.next_deadline().saturating_duration_since(now).min(READ_POLL);
         let step = match inputs.recv_timeout(wait) {
             Ok(Input::Command(command)) => bridge.command(command, Instant::now(), &mut events),
+            Ok(Input::ClearFaults) => bridge.clear_faults(Instant::now(), &mut events),
             Ok(Input::Bus(received)) => {
                 bridge.receive(&received, Instant::now(), &mut events);
                 Ok(())

@@ -6,6 +6,12 @@
 //! RPDO1 (0x200 + node) = controlword 0x6040 (u16) + target velocity 0x60FF (i32);
 //! TPDO1 (0x180 + node) = statusword 0x6041 (u16) + velocity actual value 0x606C (i32).
 //! Velocities are motor speed in `cia402_velocity_units_per_rev_s` units (default rpm).
+//!
+//! Drive-side stop: before enabling a drive the bridge writes its abort connection option
+//! (0x6007 = 3, quick stop) and its heartbeat consumer (0x1016 sub 1 = the bridge's node id and
+//! the drive timeout), and it produces a heartbeat itself. A drive that stops hearing it quick-stops
+//! on its own. A drive that refuses either object (SDO abort) is reported as a fault and never
+//! enabled.
 
 use crate::config::{BusConfig, Side};
 use crate::frame::{DecodeError, Frames, RawFrame, require_standard};
@@ -32,6 +38,16 @@ pub const NMT_STATE_STOPPED: u8 = 0x04;
 pub const NMT_STATE_OPERATIONAL: u8 = 0x05;
 pub const NMT_STATE_PRE_OPERATIONAL: u8 = 0x7F;
 
+pub const INDEX_CONSUMER_HEARTBEAT_TIME: u16 = 0x1016;
+pub const INDEX_ABORT_CONNECTION_OPTION: u16 = 0x6007;
+/// 0x6007 value: quick stop on a heartbeat (connection) loss.
+pub const ABORT_CONNECTION_QUICK_STOP: i16 = 3;
+/// 0x6007 value: fault on a heartbeat loss (the usual factory setting).
+pub const ABORT_CONNECTION_FAULT: i16 = 1;
+/// Emergency code of a heartbeat consumer timeout ("life guard error or heartbeat error").
+pub const EMCY_HEARTBEAT_ERROR: u16 = 0x8130;
+/// Emergency code of an output over-current (CiA 402 "short circuit/earth leakage" family).
+pub const EMCY_OVER_CURRENT: u16 = 0x2310;
 pub const INDEX_CONTROLWORD: u16 = 0x6040;
 pub const INDEX_STATUSWORD: u16 = 0x6041;
 pub const INDEX_MODES_OF_OPERATION: u16 = 0x6060;
@@ -237,27 +253,80 @@ fn due(last_ms: Option<u64>, now_ms: u64) -> bool {
     last_ms.is_none_or(|at| now_ms.saturating_sub(at) >= REQUEST_RETRY_MS)
 }
 
+/// An expedited SDO write of the start-up configuration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConfigWrite {
+    pub command: u8,
+    pub index: u16,
+    pub subindex: u8,
+    pub data: u32,
+}
+
+/// What the bridge writes to each drive, in order, before enabling it: profile velocity mode,
+/// quick stop on connection loss, heartbeat consumer of the bridge with the drive timeout.
+pub fn config_writes(bus: &BusConfig) -> [ConfigWrite; 3] {
+    let safety = bus.drive_safety;
+    let consumer = (u32::from(safety.bridge_node_id) << 16) | u32::from(safety.drive_timeout_ms);
+    [
+        ConfigWrite { command: SDO_DOWNLOAD_1_BYTE, index: INDEX_MODES_OF_OPERATION, subindex: 0, data: MODE_PROFILE_VELOCITY as u8 as u32 },
+        ConfigWrite {
+            command: SDO_DOWNLOAD_2_BYTES,
+            index: INDEX_ABORT_CONNECTION_OPTION,
+            subindex: 0,
+            data: ABORT_CONNECTION_QUICK_STOP as u16 as u32,
+        },
+        ConfigWrite { command: SDO_DOWNLOAD_4_BYTES, index: INDEX_CONSUMER_HEARTBEAT_TIME, subindex: 1, data: consumer },
+    ]
+}
+
 /// What the bridge knows about one node.
 #[derive(Debug, Clone, Copy, Default)]
 struct NodeState {
     nmt_state: Option<u8>,
     nmt_start_sent_ms: Option<u64>,
-    mode_set: bool,
-    mode_request_sent_ms: Option<u64>,
+    /// How many of [`config_writes`] the drive has acknowledged.
+    configured: usize,
+    config_request_sent_ms: Option<u64>,
     statusword: Option<u16>,
     last_controlword: u16,
+    /// The operator asked to reset this drive's fault (cleared once it has left Fault).
+    fault_reset_requested: bool,
 }
 
-/// Bridge side: NMT start, mode of operation, enable sequence, target velocity; quick stop on stop.
+/// Bridge side: NMT start, start-up configuration, enable sequence, target velocity, its own
+/// heartbeat; quick stop on stop; a fault is reset only on the operator's request.
 #[derive(Debug, Clone)]
 pub struct Cia402Master {
     bus: BusConfig,
     nodes: [NodeState; 2],
+    config_writes: [ConfigWrite; 3],
+    heartbeat_sent_ms: Option<u64>,
 }
 
 impl Cia402Master {
     pub fn new(bus: &BusConfig) -> Self {
-        Cia402Master { bus: *bus, nodes: [NodeState::default(); 2] }
+        Cia402Master { bus: *bus, nodes: [NodeState::default(); 2], config_writes: config_writes(bus), heartbeat_sent_ms: None }
+    }
+
+    pub fn clear_faults(&mut self) {
+        self.nodes.iter_mut().for_each(|node| node.fault_reset_requested = true);
+    }
+
+    /// The controlword that moves a drive in `state` towards operation enabled.
+    fn enabling_controlword(&self, node: &NodeState, state: Option<PowerState>) -> u16 {
+        match state {
+            None | Some(PowerState::NotReadyToSwitchOn | PowerState::SwitchOnDisabled) => CONTROLWORD_SHUTDOWN,
+            Some(PowerState::ReadyToSwitchOn) => CONTROLWORD_SWITCH_ON,
+            // Never enabled before its heartbeat consumer is armed.
+            Some(PowerState::SwitchedOn) if node.configured < self.config_writes.len() => CONTROLWORD_SWITCH_ON,
+            Some(PowerState::SwitchedOn | PowerState::OperationEnabled) => CONTROLWORD_ENABLE_OPERATION,
+            Some(PowerState::QuickStopActive | PowerState::FaultReactionActive) => CONTROLWORD_DISABLE_VOLTAGE,
+            // Fault reset acts on a rising edge of bit 7, and only when the operator asked.
+            Some(PowerState::Fault) if node.fault_reset_requested && node.last_controlword != CONTROLWORD_FAULT_RESET => {
+                CONTROLWORD_FAULT_RESET
+            }
+            Some(PowerState::Fault) => CONTROLWORD_DISABLE_VOLTAGE,
+        }
     }
 
     /// Motor velocity in drive units for a sprocket angular velocity on `side`.
@@ -271,55 +340,40 @@ impl Cia402Master {
     }
 
     pub fn step(&mut self, setpoint: Setpoint, now_ms: u64, out: &mut Frames) {
+        let safety = self.bus.drive_safety;
+        if self.heartbeat_sent_ms.is_none_or(|at| now_ms.saturating_sub(at) >= u64::from(safety.bridge_heartbeat_ms)) {
+            self.heartbeat_sent_ms = Some(now_ms);
+            let _ = out.push(Message::Heartbeat { node_id: safety.bridge_node_id, state: NMT_STATE_OPERATIONAL }.encode());
+        }
         for side in Side::BOTH {
             let node_id = self.bus.side(side).node_id;
-            let node = &mut self.nodes[side.index()];
-            // 3 frames per side at most, 6 in all: within MAX_FRAMES_PER_STEP.
+            let node = self.nodes[side.index()];
+            // 3 frames per side, 7 in all with the heartbeat: within MAX_FRAMES_PER_STEP.
             if node.nmt_state != Some(NMT_STATE_OPERATIONAL) && due(node.nmt_start_sent_ms, now_ms) {
-                node.nmt_start_sent_ms = Some(now_ms);
+                self.nodes[side.index()].nmt_start_sent_ms = Some(now_ms);
                 let _ = out.push(Message::Nmt { command: NMT_START, node_id }.encode());
             }
-            if !node.mode_set && due(node.mode_request_sent_ms, now_ms) {
-                node.mode_request_sent_ms = Some(now_ms);
-                let request = Message::SdoRequest {
-                    node_id,
-                    command: SDO_DOWNLOAD_1_BYTE,
-                    index: INDEX_MODES_OF_OPERATION,
-                    subindex: 0,
-                    data: MODE_PROFILE_VELOCITY as u8 as u32,
-                };
-                let _ = out.push(request.encode());
+            if let Some(write) = self.config_writes.get(node.configured)
+                && due(node.config_request_sent_ms, now_ms)
+            {
+                self.nodes[side.index()].config_request_sent_ms = Some(now_ms);
+                let ConfigWrite { command, index, subindex, data } = *write;
+                let _ = out.push(Message::SdoRequest { node_id, command, index, subindex, data }.encode());
             }
             let state = node.statusword.and_then(PowerState::from_statusword);
             let (controlword, target_velocity) = match setpoint {
-                Setpoint::Stop(StopReason::Watchdog | StopReason::Shutdown) => (CONTROLWORD_QUICK_STOP, 0),
-                Setpoint::Run(_) | Setpoint::Stop(StopReason::Idle) => {
-                    let controlword = match state {
-                        None | Some(PowerState::NotReadyToSwitchOn | PowerState::SwitchOnDisabled) => {
-                            CONTROLWORD_SHUTDOWN
-                        }
-                        Some(PowerState::ReadyToSwitchOn) => CONTROLWORD_SWITCH_ON,
-                        Some(PowerState::SwitchedOn) if !node.mode_set => CONTROLWORD_SWITCH_ON,
-                        Some(PowerState::SwitchedOn | PowerState::OperationEnabled) => CONTROLWORD_ENABLE_OPERATION,
-                        Some(PowerState::QuickStopActive | PowerState::FaultReactionActive) => {
-                            CONTROLWORD_DISABLE_VOLTAGE
-                        }
-                        // Fault reset acts on a rising edge of bit 7.
-                        Some(PowerState::Fault) if node.last_controlword == CONTROLWORD_FAULT_RESET => {
-                            CONTROLWORD_DISABLE_VOLTAGE
-                        }
-                        Some(PowerState::Fault) => CONTROLWORD_FAULT_RESET,
+                Setpoint::Stop(StopReason::Watchdog | StopReason::Shutdown | StopReason::Fault) => (CONTROLWORD_QUICK_STOP, 0),
+                Setpoint::Stop(StopReason::Idle) => (self.enabling_controlword(&node, state), 0),
+                Setpoint::Run(command) => {
+                    let velocity = if state == Some(PowerState::OperationEnabled) {
+                        Self::drive_units(&self.bus, side, side_velocity(command, side))
+                    } else {
+                        0
                     };
-                    let velocity = match setpoint {
-                        Setpoint::Run(command) if state == Some(PowerState::OperationEnabled) => {
-                            Self::drive_units(&self.bus, side, side_velocity(command, side))
-                        }
-                        _ => 0,
-                    };
-                    (controlword, velocity)
+                    (self.enabling_controlword(&node, state), velocity)
                 }
             };
-            node.last_controlword = controlword;
+            self.nodes[side.index()].last_controlword = controlword;
             let _ = out.push(Message::Rpdo1 { node_id, controlword, target_velocity }.encode());
         }
     }
@@ -349,6 +403,9 @@ impl Cia402Master {
             }
             Message::Tpdo1 { statusword, velocity_actual, .. } => {
                 node.statusword = Some(statusword);
+                if PowerState::from_statusword(statusword) != Some(PowerState::Fault) {
+                    node.fault_reset_requested = false;
+                }
                 let state = PowerState::from_statusword(statusword).map(|power| match power {
                     PowerState::OperationEnabled => DriveState::Enabled,
                     PowerState::QuickStopActive => DriveState::Stopped,
@@ -358,11 +415,15 @@ impl Cia402Master {
                 let sprocket_rad_s = Some(Self::sprocket_rad_s(&self.bus, side, velocity_actual));
                 Feedback { side, state, sprocket_rad_s }
             }
-            Message::SdoResponse { command, index, data, .. } if index == INDEX_MODES_OF_OPERATION => {
+            Message::SdoResponse { command, index, subindex, data, .. }
+                if self.config_writes.get(node.configured).is_some_and(|w| (w.index, w.subindex) == (index, subindex)) =>
+            {
                 if command == SDO_DOWNLOAD_ACK {
-                    node.mode_set = true;
+                    node.configured += 1;
+                    node.config_request_sent_ms = None;
                     alive
                 } else if command == SDO_ABORT {
+                    // The drive cannot be configured (no heartbeat consumer, say): never enabled.
                     Feedback { side, state: Some(DriveState::Fault(data)), sprocket_rad_s: None }
                 } else {
                     alive
@@ -390,6 +451,15 @@ struct DriveNode {
     power: PowerState,
     mode_of_operation: i8,
     target_velocity: i32,
+    /// 0x6007: what a heartbeat loss does.
+    abort_connection_option: i16,
+    /// 0x1016 sub 1: producer node id << 16 | consumer time [ms] (0: not consuming).
+    consumer_heartbeat: u32,
+    /// Seconds since the producer's last heartbeat; `None` until the first (CiA 301: monitoring
+    /// starts with the first heartbeat received).
+    heartbeat_silent_s: Option<f32>,
+    /// An emergency message waiting to be sent.
+    pending_emergency: Option<u16>,
 }
 
 impl DriveNode {
@@ -400,7 +470,39 @@ impl DriveNode {
             power: PowerState::SwitchOnDisabled,
             mode_of_operation: 0,
             target_velocity: 0,
+            abort_connection_option: ABORT_CONNECTION_FAULT,
+            consumer_heartbeat: 0,
+            heartbeat_silent_s: None,
+            pending_emergency: None,
         }
+    }
+
+    fn consumer(&self) -> Option<(u8, f32)> {
+        let time_ms = self.consumer_heartbeat & 0xFFFF;
+        (time_ms != 0).then(|| ((self.consumer_heartbeat >> 16) as u8, time_ms as f32 / 1000.0))
+    }
+
+    /// Runs the heartbeat consumer over `dt_s`; on a loss applies 0x6007.
+    fn watch_heartbeat(&mut self, dt_s: f32) {
+        let (Some((_, time_s)), Some(silent_s)) = (self.consumer(), self.heartbeat_silent_s.as_mut()) else { return };
+        *silent_s += dt_s;
+        if *silent_s < time_s {
+            return;
+        }
+        self.heartbeat_silent_s = None;
+        self.pending_emergency = Some(EMCY_HEARTBEAT_ERROR);
+        let enabled = matches!(self.power, PowerState::OperationEnabled | PowerState::QuickStopActive);
+        self.power = match self.abort_connection_option {
+            ABORT_CONNECTION_FAULT => PowerState::Fault,
+            2 if enabled => PowerState::SwitchOnDisabled,
+            ABORT_CONNECTION_QUICK_STOP if enabled => PowerState::QuickStopActive,
+            _ => self.power,
+        };
+    }
+
+    fn fault(&mut self, error_code: u16) {
+        self.power = PowerState::Fault;
+        self.pending_emergency = Some(error_code);
     }
 
     fn follows_velocity(&self) -> bool {
@@ -466,6 +568,15 @@ impl Cia402Drives {
                         node.target_velocity = data as i32;
                         (SDO_DOWNLOAD_ACK, 0)
                     }
+                    (SDO_DOWNLOAD_2_BYTES, INDEX_ABORT_CONNECTION_OPTION, 0) => {
+                        node.abort_connection_option = data as u16 as i16;
+                        (SDO_DOWNLOAD_ACK, 0)
+                    }
+                    (SDO_DOWNLOAD_4_BYTES, INDEX_CONSUMER_HEARTBEAT_TIME, 1) => {
+                        node.consumer_heartbeat = data;
+                        node.heartbeat_silent_s = None;
+                        (SDO_DOWNLOAD_ACK, 0)
+                    }
                     (SDO_DOWNLOAD_2_BYTES, INDEX_CONTROLWORD, 0) => {
                         node.power = node.power.after(data as u16);
                         (SDO_DOWNLOAD_ACK, 0)
@@ -480,10 +591,24 @@ impl Cia402Drives {
                 let _ = out.push(reply.encode());
                 Ok(true)
             }
-            Message::Emergency { .. } | Message::Tpdo1 { .. } | Message::SdoResponse { .. } | Message::Heartbeat { .. } => {
-                Ok(false)
+            Message::Heartbeat { node_id, .. } => {
+                let mut consumed = false;
+                for node in &mut self.nodes {
+                    if node.consumer().is_some_and(|(producer, _)| producer == node_id) {
+                        node.heartbeat_silent_s = Some(0.0);
+                        consumed = true;
+                    }
+                }
+                Ok(consumed)
             }
+            Message::Emergency { .. } | Message::Tpdo1 { .. } | Message::SdoResponse { .. } => Ok(false),
         }
+    }
+
+    /// A drive fault on `side` (e.g. 0x2310, over-current): the drive goes to Fault and sends
+    /// an emergency message.
+    pub fn inject_fault(&mut self, side: Side, error_code: u16) {
+        self.nodes[side.index()].fault(error_code);
     }
 
     pub fn setpoint(&self) -> TrackCommand {
@@ -499,8 +624,9 @@ impl Cia402Drives {
         self.nodes.map(|node| node.power)
     }
 
-    /// Boot-up message first, then TPDO1 (when operational) and heartbeat per drive.
-    pub fn feedback(&mut self, measured: TrackCommand, out: &mut Frames) {
+    /// Boot-up message first, then an emergency (if any), TPDO1 (when operational) and heartbeat
+    /// per drive, `dt_s` after the last call; the heartbeat consumers run here.
+    pub fn feedback(&mut self, measured: TrackCommand, dt_s: f32, out: &mut Frames) {
         for side in Side::BOTH {
             let node_id = self.bus.side(side).node_id;
             let node = &mut self.nodes[side.index()];
@@ -508,6 +634,11 @@ impl Cia402Drives {
                 node.booted = true;
                 let _ = out.push(Message::Heartbeat { node_id, state: NMT_STATE_BOOT_UP }.encode());
                 continue;
+            }
+            node.watch_heartbeat(dt_s);
+            // 3 frames per drive at most, 6 in all.
+            if let Some(error_code) = node.pending_emergency.take() {
+                let _ = out.push(Message::Emergency { node_id, error_code, error_register: 0x01 }.encode());
             }
             if node.nmt_state == NMT_STATE_OPERATIONAL {
                 let velocity_actual = Cia402Master::drive_units(&self.bus, side, side_velocity(measured, side));

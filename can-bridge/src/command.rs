@@ -16,33 +16,42 @@ pub struct CommandLineError {
 
 impl fmt::Display for CommandLineError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "bad command line {:?}: {} (expected an action 0-8 or `<right_rad_s> <left_rad_s>`)", self.line, self.reason)
+        write!(
+            f,
+            "bad command line {:?}: {} (expected an action 0-8, `<right_rad_s> <left_rad_s>` or `{CLEAR_FAULTS_LINE}`)",
+            self.line, self.reason
+        )
     }
 }
 
 impl std::error::Error for CommandLineError {}
 
-/// Parses one line: an action number 0-8, or `<right_rad_s> <left_rad_s>`. Blank lines and
-/// `#` comments give `None`.
-pub fn parse_line(line: &str) -> Result<Option<TrackCommand>, CommandLineError> {
+/// The stdin line that clears the drives' faults.
+pub const CLEAR_FAULTS_LINE: &str = "clear-faults";
+
+/// Parses one line: an action number 0-8, `<right_rad_s> <left_rad_s>`, or `clear-faults`.
+/// Blank lines and `#` comments give `None`.
+pub fn parse_line(line: &str) -> Result<Option<Input>, CommandLineError> {
     let text = line.split('#').next().unwrap_or("").trim();
     let error = |reason| CommandLineError { line: line.trim_end().to_string(), reason };
     let words: Vec<&str> = text.split_whitespace().collect();
-    match words.as_slice() {
-        [] => Ok(None),
+    let command = match words.as_slice() {
+        [] => return Ok(None),
+        [CLEAR_FAULTS_LINE] => return Ok(Some(Input::ClearFaults)),
         [action] => {
             let index: usize = action.parse().map_err(|_| error("not an action number"))?;
-            Action::from_index(index).map(|a| Some(a.track_command())).ok_or_else(|| error("action must be 0-8"))
+            Action::from_index(index).map(|a| a.track_command()).ok_or_else(|| error("action must be 0-8"))?
         }
         [right, left] => {
             let parse = |word: &str| -> Result<f32, CommandLineError> {
                 let value: f32 = word.parse().map_err(|_| error("not a number"))?;
                 if value.is_finite() { Ok(value) } else { Err(error("not a finite number")) }
             };
-            Ok(Some(TrackCommand::new(parse(right)?, parse(left)?)))
+            TrackCommand::new(parse(right)?, parse(left)?)
         }
-        _ => Err(error("too many words")),
-    }
+        _ => return Err(error("too many words")),
+    };
+    Ok(Some(Input::Command(command)))
 }
 
 /// Reads stdin lines into `inputs` until EOF; bad lines are reported to `on_error` and skipped.
@@ -51,8 +60,8 @@ pub fn spawn_stdin_reader(inputs: Sender<Input>, on_error: fn(&CommandLineError)
         for line in std::io::stdin().lock().lines() {
             let Ok(line) = line else { return };
             match parse_line(&line) {
-                Ok(Some(command)) => {
-                    if inputs.send(Input::Command(command)).is_err() {
+                Ok(Some(input)) => {
+                    if inputs.send(input).is_err() {
                         return;
                     }
                 }
@@ -140,9 +149,10 @@ mod tests {
     #[test]
     fn lines_parse_to_actions_and_pairs() {
         for (index, expected) in ACTION_TABLE.iter().enumerate() {
-            assert_eq!(parse_line(&format!("{index}\n")).unwrap(), Some(*expected));
+            assert_eq!(parse_line(&format!("{index}\n")).unwrap(), Some(Input::Command(*expected)));
         }
-        assert_eq!(parse_line(" 1.5 -0.25 ").unwrap(), Some(TrackCommand::new(1.5, -0.25)));
+        assert_eq!(parse_line(" 1.5 -0.25 ").unwrap(), Some(Input::Command(TrackCommand::new(1.5, -0.25))));
+        assert_eq!(parse_line("clear-faults\n").unwrap(), Some(Input::ClearFaults));
         assert_eq!(parse_line("# comment").unwrap(), None);
         assert_eq!(parse_line("").unwrap(), None);
     }

@@ -99,6 +99,54 @@ pub struct BusConfig {
     pub max_abs_rad_s: f32,
     /// CiA 402 only: target velocity (0x60FF) units per motor rev/s (60 = rpm).
     pub cia402_velocity_units_per_rev_s: f32,
+    /// How the drives stop by themselves when the bridge goes silent.
+    pub drive_safety: DriveSafety,
+}
+
+/// The drive-side stop: every drive stops itself [`DriveSafety::drive_timeout_ms`] after the
+/// bridge went silent, whatever happened to the bridge (killed, crashed, the computer hung).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveSafety {
+    /// The bridge's heartbeat period [ms]. CiA 402: the bridge produces a heartbeat (NMT error
+    /// control, COB-ID 0x700 + `bridge_node_id`) this often. ODrive and native drives watch the
+    /// command stream (every `command_period_ms`) instead.
+    pub bridge_heartbeat_ms: u16,
+    /// A drive that hears nothing from the bridge for this long stops [ms]. CiA 402: heartbeat
+    /// consumer time (0x1016) with quick stop as the reaction (0x6007 = 3), written at start-up;
+    /// ODrive: the axis watchdog (`axis.config.watchdog_timeout`, set on the drive); native: the
+    /// drive timeout of `dbc/crawler.dbc`.
+    pub drive_timeout_ms: u16,
+    /// CiA 402: the node id of the bridge's heartbeat (not a drive's).
+    pub bridge_node_id: u8,
+}
+
+impl DriveSafety {
+    /// 100 ms heartbeats, drives stop after 250 ms of silence: one late heartbeat is tolerated,
+    /// two are not, and a dead bridge stops the tracks within 3 heartbeat periods.
+    pub const DEFAULT: DriveSafety = DriveSafety { bridge_heartbeat_ms: 100, drive_timeout_ms: 250, bridge_node_id: 1 };
+
+    /// Checks the timing, naming the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let timing = |field, value: u16, reason| Err(ConfigError::Timing { field, value_ms: value.into(), reason });
+        if self.bridge_heartbeat_ms == 0 {
+            return timing("bridge_heartbeat_ms", 0, "must be at least 1");
+        }
+        if u32::from(self.drive_timeout_ms) < 2 * u32::from(self.bridge_heartbeat_ms) {
+            return timing(
+                "drive_timeout_ms",
+                self.drive_timeout_ms,
+                "must be at least 2 x bridge_heartbeat_ms (one late heartbeat must not stop the drives)",
+            );
+        }
+        Ok(())
+    }
+}
+
+impl Default for DriveSafety {
+    fn default() -> Self {
+        DriveSafety::DEFAULT
+    }
 }
 
 /// Default CiA 402 velocity unit: rpm at the motor shaft, the usual profile-velocity unit.
@@ -135,6 +183,16 @@ impl BusConfig {
         if self.protocol != ProtocolKind::Native && self.right.node_id == self.left.node_id {
             return Err(ConfigError::SameNodeId { value: self.right.node_id });
         }
+        self.drive_safety.validate()?;
+        let bridge_node = self.drive_safety.bridge_node_id;
+        if self.protocol == ProtocolKind::Cia402 {
+            if !(min_node..=max_node).contains(&bridge_node) {
+                return Err(ConfigError::BridgeNodeId { value: bridge_node, reason: "CANopen allows 1..=127" });
+            }
+            if self.side_of_node(bridge_node).is_some() {
+                return Err(ConfigError::BridgeNodeId { value: bridge_node, reason: "a drive has this node id" });
+            }
+        }
         let max_native = crate::native::MAX_ABS_RAD_S;
         if !(self.max_abs_rad_s.is_finite() && self.max_abs_rad_s > 0.0 && self.max_abs_rad_s <= max_native) {
             return Err(ConfigError::MaxSpeed { value: self.max_abs_rad_s, max: max_native });
@@ -154,6 +212,7 @@ pub enum ConfigError {
     Sign { side: Side, value: i8 },
     NodeId { side: Side, value: u8, min: u8, max: u8 },
     SameNodeId { value: u8 },
+    BridgeNodeId { value: u8, reason: &'static str },
     MaxSpeed { value: f32, max: f32 },
     VelocityUnits { value: f32 },
     Timing { field: &'static str, value_ms: u64, reason: &'static str },
@@ -173,6 +232,7 @@ impl fmt::Display for ConfigError {
                 write!(f, "{}.node_id = {value}: this protocol allows {min}..={max}", side.name())
             }
             ConfigError::SameNodeId { value } => write!(f, "right and left drives share node_id {value}"),
+            ConfigError::BridgeNodeId { value, reason } => write!(f, "bridge_node_id = {value}: {reason}"),
             ConfigError::MaxSpeed { value, max } => {
                 write!(f, "max_abs_rad_s = {value}: must be > 0 and <= {max} (native frame range)")
             }
@@ -219,6 +279,13 @@ mod file {
         pub udp_listen: Option<String>,
         #[serde(default = "default_cia402_units")]
         pub cia402_velocity_units_per_rev_s: f32,
+        /// The drive-side stop (see [`DriveSafety`]); each key defaults to [`DriveSafety::DEFAULT`].
+        #[serde(default = "default_bridge_heartbeat_ms")]
+        pub bridge_heartbeat_ms: u16,
+        #[serde(default = "default_drive_timeout_ms")]
+        pub drive_timeout_ms: u16,
+        #[serde(default = "default_bridge_node_id")]
+        pub bridge_node_id: u8,
         pub right: SideConfig,
         pub left: SideConfig,
     }
@@ -229,6 +296,18 @@ mod file {
 
     fn default_cia402_units() -> f32 {
         CIA402_RPM_UNITS_PER_REV_S
+    }
+
+    fn default_bridge_heartbeat_ms() -> u16 {
+        DriveSafety::DEFAULT.bridge_heartbeat_ms
+    }
+
+    fn default_drive_timeout_ms() -> u16 {
+        DriveSafety::DEFAULT.drive_timeout_ms
+    }
+
+    fn default_bridge_node_id() -> u8 {
+        DriveSafety::DEFAULT.bridge_node_id
     }
 
     impl Config {
@@ -248,6 +327,11 @@ mod file {
                 left: self.left,
                 max_abs_rad_s: self.max_abs_rad_s,
                 cia402_velocity_units_per_rev_s: self.cia402_velocity_units_per_rev_s,
+                drive_safety: DriveSafety {
+                    bridge_heartbeat_ms: self.bridge_heartbeat_ms,
+                    drive_timeout_ms: self.drive_timeout_ms,
+                    bridge_node_id: self.bridge_node_id,
+                },
             }
         }
 
@@ -277,6 +361,13 @@ mod file {
                     field: "watchdog_timeout_ms",
                     value_ms: self.watchdog_timeout_ms,
                     reason: "must be at least command_period_ms",
+                });
+            }
+            if u64::from(self.drive_timeout_ms) < 2 * self.command_period_ms {
+                return Err(ConfigError::Timing {
+                    field: "drive_timeout_ms",
+                    value_ms: self.drive_timeout_ms.into(),
+                    reason: "must be at least 2 x command_period_ms (ODrive and native drives watch the commands)",
                 });
             }
             if self.heartbeat_timeout_ms == 0 {

@@ -9,6 +9,9 @@ use crate::native::NativeDrives;
 use crate::odrive::OdriveDrives;
 use policy_core::TrackCommand;
 
+/// The fault code a simulated native drive reports for an over-current.
+pub const NATIVE_OVER_CURRENT: u8 = 0x10;
+
 /// Both drives of the configured protocol.
 #[derive(Debug, Clone)]
 pub enum Drives {
@@ -45,13 +48,23 @@ impl Drives {
         }
     }
 
+    /// A drive fault on `side` (what an over-current would cause): that drive stops and reports it.
+    pub fn inject_fault(&mut self, side: crate::config::Side) {
+        match self {
+            Drives::Native(drives) => drives.inject_fault(side, NATIVE_OVER_CURRENT),
+            Drives::Odrive(drives) => drives.inject_fault(side, crate::odrive::AXIS_ERROR_MOTOR_FAILED),
+            Drives::Cia402(drives) => drives.inject_fault(side, crate::cia402::EMCY_OVER_CURRENT),
+        }
+    }
+
     /// Periodic status frames reporting `measured` sprocket velocities; `dt_s` since the last call.
+    /// The drive-side timeouts (heartbeat consumer, watchdog, command timeout) advance here.
     pub fn feedback(&mut self, measured: TrackCommand, dt_s: f32) -> Frames {
         let mut out = Frames::new();
         match self {
-            Drives::Native(drives) => out.extend(drives.feedback(measured)),
+            Drives::Native(drives) => out.extend(drives.feedback(measured, dt_s)),
             Drives::Odrive(drives) => drives.feedback(measured, dt_s, &mut out),
-            Drives::Cia402(drives) => drives.feedback(measured, &mut out),
+            Drives::Cia402(drives) => drives.feedback(measured, dt_s, &mut out),
         }
         out
     }

@@ -31,7 +31,7 @@ pub mod monitor;
 #[cfg(feature = "socketcan")]
 pub mod report;
 
-pub use config::{BusConfig, ConfigError, ProtocolKind, Side, SideConfig};
+pub use config::{BusConfig, ConfigError, DriveSafety, ProtocolKind, Side, SideConfig};
 pub use drives::Drives;
 pub use frame::{DecodeError, Frames, RawFrame};
 pub use master::{Feedback, Master, Setpoint, StopReason};

@@ -24,14 +24,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Bridge commands to the drives. Stdin lines: an action 0-8 or `<right_rad_s> <left_rad_s>`;
-    /// also postcard TrackCommand datagrams on the config's (or --udp) loopback address.
+    /// Bridge commands to the drives. Stdin lines: an action 0-8, `<right_rad_s> <left_rad_s>`
+    /// or `clear-faults`; also postcard TrackCommand datagrams on the config's (or --udp)
+    /// loopback address.
     Run {
+        /// Bridge config (TOML), e.g. config/native.toml
         #[arg(long)]
         config: PathBuf,
         /// Loopback UDP address for postcard commands, overriding the config's udp_listen.
         #[arg(long)]
         udp: Option<String>,
+        /// Clear a fault the drives report at start-up (once). Without it a faulted drive keeps
+        /// both tracks stopped until `clear-faults` is sent on stdin.
+        #[arg(long)]
+        clear_faults: bool,
     },
     /// Print decoded bus traffic live.
     Monitor {
@@ -92,7 +98,7 @@ fn stop_flag() -> Result<Arc<AtomicBool>, std::io::Error> {
     Ok(stop)
 }
 
-fn run_bridge(config_path: PathBuf, udp: Option<String>) -> Result<ExitCode, Box<dyn std::error::Error>> {
+fn run_bridge(config_path: PathBuf, udp: Option<String>, clear_faults: bool) -> Result<ExitCode, Box<dyn std::error::Error>> {
     let mut config = Config::load(&config_path)?;
     if udp.is_some() {
         config.udp_listen = udp;
@@ -109,14 +115,18 @@ fn run_bridge(config_path: PathBuf, udp: Option<String>) -> Result<ExitCode, Box
     let reader_stop = Arc::new(AtomicBool::new(false));
     spawn_bus_reader(bus.clone(), inputs, reader_stop.clone());
     eprintln!(
-        "can-bridge: {} on {}, period {} ms, watchdog {} ms, max {} rad/s",
+        "can-bridge: {} on {}, period {} ms, watchdog {} ms, drives stop by themselves after {} ms without the bridge, max {} rad/s",
         config.protocol.name(),
         config.interface,
         config.command_period_ms,
         config.watchdog_timeout_ms,
+        config.drive_timeout_ms,
         config.max_abs_rad_s
     );
     let mut bridge = Bridge::new(config, bus);
+    if clear_faults {
+        bridge.clear_faults_at_start();
+    }
     let result = run(&mut bridge, &receiver, &stop, |event| eprintln!("can-bridge: {event}"));
     reader_stop.store(true, Ordering::Relaxed);
     eprintln!("can-bridge: stats {}", serde_json::to_string(bridge.stats())?);
@@ -197,7 +207,7 @@ fn bench(iface: String, rate_hz: f64, seconds: f64, write_report: bool) -> Resul
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { config, udp } => run_bridge(config, udp),
+        Command::Run { config, udp, clear_faults } => run_bridge(config, udp, clear_faults),
         Command::Monitor { iface, config, protocol, count, seconds } => monitor(iface, config, protocol, count, seconds),
         Command::Bench { iface, rate_hz, seconds, report } => bench(iface, rate_hz, seconds, report),
     };

@@ -16,6 +16,9 @@ pub enum StopReason {
     Watchdog,
     /// The bridge is exiting: zero velocity, CiA 402 drives also quick-stop.
     Shutdown,
+    /// A drive reported a fault: both sides stop (CiA 402 quick stop, ODrive Estop) until the
+    /// operator clears the faults ([`Master::clear_faults`]); nothing resets a fault by itself.
+    Fault,
 }
 
 /// What the bridge wants from the drives this step.
@@ -86,6 +89,17 @@ impl Master {
             Master::Native(master) => master.receive(frame),
             Master::Odrive(master) => master.receive(frame),
             Master::Cia402(master) => master.receive(frame),
+        }
+    }
+
+    /// The operator's request to clear the drives' faults: CiA 402 fault reset (a rising edge of
+    /// controlword bit 7) for each drive in fault, ODrive ClearErrors, native ClearFaults frames.
+    /// The only way a fault is ever reset.
+    pub fn clear_faults(&mut self) {
+        match self {
+            Master::Native(master) => master.clear_faults(),
+            Master::Odrive(master) => master.clear_faults(),
+            Master::Cia402(master) => master.clear_faults(),
         }
     }
 

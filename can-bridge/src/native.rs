@@ -41,6 +41,10 @@ pub enum CommandMode {
     ShutdownStop = 2,
     /// Zero: no command has arrived yet.
     Idle = 3,
+    /// Zero: a drive reported a fault; both drives stop until the operator clears it.
+    FaultStop = 4,
+    /// Zero, and the drives clear their faults: sent only on the operator's request.
+    ClearFaults = 5,
 }
 
 impl CommandMode {
@@ -50,6 +54,8 @@ impl CommandMode {
             1 => CommandMode::WatchdogStop,
             2 => CommandMode::ShutdownStop,
             3 => CommandMode::Idle,
+            4 => CommandMode::FaultStop,
+            5 => CommandMode::ClearFaults,
             _ => return Err(DecodeError::BadField { id, field: "mode", value: value.into() }),
         })
     }
@@ -63,6 +69,8 @@ pub enum NativeDriveState {
     Running = 1,
     Stopped = 2,
     Fault = 3,
+    /// Stopped by the drive itself: no command frame within its drive timeout.
+    TimedOut = 4,
 }
 
 /// Every native frame, in physical units.
@@ -136,6 +144,7 @@ impl Message {
                     1 => NativeDriveState::Running,
                     2 => NativeDriveState::Stopped,
                     3 => NativeDriveState::Fault,
+                    4 => NativeDriveState::TimedOut,
                     other => return Err(DecodeError::BadField { id: raw_id, field: "state", value: other.into() }),
                 },
                 fault_code: data[5],
@@ -145,20 +154,32 @@ impl Message {
     }
 }
 
+/// ClearFaults frames sent per operator request, so a drive that drops one still clears.
+pub const CLEAR_FAULTS_FRAMES: u8 = 3;
+
 /// Bridge side: one command frame per step with a rolling counter.
 #[derive(Debug, Clone)]
 pub struct NativeMaster {
     bus: BusConfig,
     counter: u8,
+    clear_frames_left: u8,
 }
 
 impl NativeMaster {
     pub fn new(bus: &BusConfig) -> Self {
-        NativeMaster { bus: *bus, counter: 0 }
+        NativeMaster { bus: *bus, counter: 0, clear_frames_left: 0 }
+    }
+
+    pub fn clear_faults(&mut self) {
+        self.clear_frames_left = CLEAR_FAULTS_FRAMES;
     }
 
     pub fn step(&mut self, setpoint: Setpoint) -> RawFrame {
         let (command, mode) = match setpoint {
+            _ if self.clear_frames_left > 0 => {
+                self.clear_frames_left -= 1;
+                (TrackCommand::STOP, CommandMode::ClearFaults)
+            }
             Setpoint::Run(command) => (command, CommandMode::Run),
             Setpoint::Stop(reason) => (
                 TrackCommand::STOP,
@@ -166,6 +187,7 @@ impl NativeMaster {
                     StopReason::Idle => CommandMode::Idle,
                     StopReason::Watchdog => CommandMode::WatchdogStop,
                     StopReason::Shutdown => CommandMode::ShutdownStop,
+                    StopReason::Fault => CommandMode::FaultStop,
                 },
             ),
         };
@@ -190,7 +212,7 @@ impl NativeMaster {
                 state: Some(match state {
                     NativeDriveState::Disabled => DriveState::Disabled,
                     NativeDriveState::Running => DriveState::Enabled,
-                    NativeDriveState::Stopped => DriveState::Stopped,
+                    NativeDriveState::Stopped | NativeDriveState::TimedOut => DriveState::Stopped,
                     NativeDriveState::Fault => DriveState::Fault(fault_code.into()),
                 }),
             })),
@@ -198,12 +220,18 @@ impl NativeMaster {
     }
 }
 
-/// Drive side: both native drives, as a simulator plays them.
+/// Drive side: both native drives, as a simulator plays them. Each stops by itself when no
+/// command frame arrives within the drive timeout, and holds a fault until a ClearFaults frame.
 #[derive(Debug, Clone)]
 pub struct NativeDrives {
     bus: BusConfig,
-    setpoint: TrackCommand,
+    commanded: TrackCommand,
     running: bool,
+    /// Seconds since the last command frame; `None` before the first.
+    silent_s: Option<f32>,
+    timed_out: bool,
+    /// Per side (right, left): the fault code the drive holds.
+    faults: [Option<u8>; 2],
     last_counter: Option<u8>,
     /// Command frames whose counter did not follow the previous one.
     pub counter_gaps: u32,
@@ -212,7 +240,17 @@ pub struct NativeDrives {
 
 impl NativeDrives {
     pub fn new(bus: &BusConfig) -> Self {
-        NativeDrives { bus: *bus, setpoint: TrackCommand::STOP, running: false, last_counter: None, counter_gaps: 0, feedback_counter: 0 }
+        NativeDrives {
+            bus: *bus,
+            commanded: TrackCommand::STOP,
+            running: false,
+            silent_s: None,
+            timed_out: false,
+            faults: [None; 2],
+            last_counter: None,
+            counter_gaps: 0,
+            feedback_counter: 0,
+        }
     }
 
     /// Takes a command frame; returns whether the frame was one.
@@ -224,35 +262,60 @@ impl NativeDrives {
             self.counter_gaps += 1;
         }
         self.last_counter = Some(counter);
+        self.silent_s = Some(0.0);
+        self.timed_out = false;
+        if mode == CommandMode::ClearFaults {
+            self.faults = [None; 2];
+        }
         self.running = mode == CommandMode::Run;
-        self.setpoint = if self.running {
-            TrackCommand::new(self.bus.right.signed(right_rad_s), self.bus.left.signed(left_rad_s))
-        } else {
-            TrackCommand::STOP
-        };
+        self.commanded = TrackCommand::new(self.bus.right.signed(right_rad_s), self.bus.left.signed(left_rad_s));
         Ok(true)
     }
 
+    /// What each drive follows: the command while running, zero when stopped or faulted.
     pub fn setpoint(&self) -> TrackCommand {
-        self.setpoint
+        let follows = |side: Side| self.running && self.faults[side.index()].is_none();
+        TrackCommand::new(
+            if follows(Side::Right) { self.commanded.right_rad_s } else { 0.0 },
+            if follows(Side::Left) { self.commanded.left_rad_s } else { 0.0 },
+        )
     }
 
-    /// One feedback frame per drive reporting `measured` sprocket velocities.
-    pub fn feedback(&mut self, measured: TrackCommand) -> [RawFrame; 2] {
+    /// A drive fault (e.g. over-current) on `side`: that drive stops and reports `code`.
+    pub fn inject_fault(&mut self, side: Side, code: u8) {
+        self.faults[side.index()] = Some(code);
+    }
+
+    /// One feedback frame per drive reporting `measured` sprocket velocities, `dt_s` after the
+    /// last call; a drive silent-commanded for the drive timeout stops here.
+    pub fn feedback(&mut self, measured: TrackCommand, dt_s: f32) -> [RawFrame; 2] {
+        if let Some(silent_s) = self.silent_s.as_mut() {
+            *silent_s += dt_s;
+            if *silent_s * 1000.0 >= f32::from(self.bus.drive_safety.drive_timeout_ms) && !self.timed_out {
+                self.timed_out = true;
+                self.running = false;
+            }
+        }
         let counter = self.feedback_counter;
         self.feedback_counter = counter.wrapping_add(1);
-        let state = if self.running { NativeDriveState::Running } else { NativeDriveState::Stopped };
         Side::BOTH.map(|side| {
             let velocity = match side {
                 Side::Right => measured.right_rad_s,
                 Side::Left => measured.left_rad_s,
+            };
+            let fault = self.faults[side.index()];
+            let state = match fault {
+                Some(_) => NativeDriveState::Fault,
+                None if self.timed_out => NativeDriveState::TimedOut,
+                None if self.running => NativeDriveState::Running,
+                None => NativeDriveState::Stopped,
             };
             Message::Feedback {
                 side,
                 sprocket_rad_s: self.bus.side(side).signed(velocity),
                 current_a: 0.0,
                 state,
-                fault_code: 0,
+                fault_code: fault.unwrap_or(0),
                 counter,
             }
             .encode()

@@ -3,7 +3,7 @@
 
 use crate::config::{BusConfig, Side};
 use crate::frame::{DecodeError, Frames, RawFrame, require_standard};
-use crate::master::{DriveState, Feedback, Setpoint, side_velocity};
+use crate::master::{DriveState, Feedback, Setpoint, StopReason, side_velocity};
 use policy_core::TrackCommand;
 
 pub const CMD_HEARTBEAT: u8 = 0x01;
@@ -141,18 +141,31 @@ fn configured_side(bus: &BusConfig, frame: &RawFrame, message: &Message) -> Resu
 }
 
 /// Bridge side: velocity control mode and closed loop at start, then Set_Input_Vel per axis.
+/// On a fault both axes get Estop; ClearErrors goes out only on the operator's request.
 #[derive(Debug, Clone)]
 pub struct OdriveMaster {
     bus: BusConfig,
-    /// Per side: the axis state from the last heartbeat.
+    /// Per side: the axis state and error from the last heartbeat.
     axis_state: [Option<u8>; 2],
+    axis_error: [u32; 2],
     /// Per side: when closed loop was last requested [ms].
     closed_loop_requested_ms: [Option<u64>; 2],
+    clear_requested: bool,
 }
 
 impl OdriveMaster {
     pub fn new(bus: &BusConfig) -> Self {
-        OdriveMaster { bus: *bus, axis_state: [None; 2], closed_loop_requested_ms: [None; 2] }
+        OdriveMaster {
+            bus: *bus,
+            axis_state: [None; 2],
+            axis_error: [0; 2],
+            closed_loop_requested_ms: [None; 2],
+            clear_requested: false,
+        }
+    }
+
+    pub fn clear_faults(&mut self) {
+        self.clear_requested = true;
     }
 
     pub fn step(&mut self, setpoint: Setpoint, now_ms: u64, out: &mut Frames) {
@@ -160,23 +173,33 @@ impl OdriveMaster {
             Setpoint::Run(command) => command,
             Setpoint::Stop(_) => TrackCommand::STOP,
         };
+        let clear = core::mem::take(&mut self.clear_requested);
         for side in Side::BOTH {
+            let i = side.index();
             let drive = self.bus.side(side);
             let node_id = drive.node_id;
-            let in_closed_loop = self.axis_state[side.index()] == Some(AXIS_STATE_CLOSED_LOOP_CONTROL as u8);
-            let due = self.closed_loop_requested_ms[side.index()]
-                .is_none_or(|at| now_ms.saturating_sub(at) >= CLOSED_LOOP_RETRY_MS);
-            if !in_closed_loop && due {
-                self.closed_loop_requested_ms[side.index()] = Some(now_ms);
+            // At most 4 frames per side, 8 in all: within MAX_FRAMES_PER_STEP.
+            if setpoint == Setpoint::Stop(StopReason::Fault) {
+                let _ = out.push(Message::Estop { node_id }.encode());
+            }
+            if clear {
+                self.axis_error[i] = 0;
+                self.closed_loop_requested_ms[i] = None;
+                let _ = out.push(Message::ClearErrors { node_id }.encode());
+            }
+            let in_closed_loop = self.axis_state[i] == Some(AXIS_STATE_CLOSED_LOOP_CONTROL as u8);
+            let due = self.closed_loop_requested_ms[i].is_none_or(|at| now_ms.saturating_sub(at) >= CLOSED_LOOP_RETRY_MS);
+            // An axis with an error refuses closed loop: it waits for the operator's clear.
+            let arm = setpoint != Setpoint::Stop(StopReason::Fault) && self.axis_error[i] == 0;
+            if !in_closed_loop && due && arm {
+                self.closed_loop_requested_ms[i] = Some(now_ms);
                 let mode = Message::SetControllerMode {
                     node_id,
                     control_mode: CONTROL_MODE_VELOCITY,
                     input_mode: INPUT_MODE_PASSTHROUGH,
                 };
-                let closed_loop = Message::SetAxisState { node_id, state: AXIS_STATE_CLOSED_LOOP_CONTROL };
-                // 3 frames per side, 6 in all: within MAX_FRAMES_PER_STEP.
                 let _ = out.push(mode.encode());
-                let _ = out.push(closed_loop.encode());
+                let _ = out.push(Message::SetAxisState { node_id, state: AXIS_STATE_CLOSED_LOOP_CONTROL }.encode());
             }
             let vel_rev_s = drive.motor_rev_s(side_velocity(command, side));
             let _ = out.push(Message::SetInputVel { node_id, vel_rev_s, torque_ff_nm: 0.0 }.encode());
@@ -189,6 +212,7 @@ impl OdriveMaster {
         Ok(match message {
             Message::Heartbeat { axis_error, axis_state, .. } => {
                 self.axis_state[side.index()] = Some(axis_state);
+                self.axis_error[side.index()] = axis_error;
                 let state = if axis_error != 0 {
                     DriveState::Fault(axis_error)
                 } else if u32::from(axis_state) == AXIS_STATE_CLOSED_LOOP_CONTROL {
@@ -213,7 +237,10 @@ impl OdriveMaster {
     }
 }
 
-/// Drive side: two ODrive axes as a simulator plays them.
+/// Drive side: two ODrive axes as a simulator plays them. Each axis has the ODrive watchdog
+/// enabled (`axis.config.enable_watchdog = True`, `watchdog_timeout` = the drive timeout): any
+/// message to the axis feeds it; in closed loop a starved watchdog disarms the axis with
+/// [`AXIS_ERROR_WATCHDOG_TIMER_EXPIRED`].
 #[derive(Debug, Clone)]
 pub struct OdriveDrives {
     bus: BusConfig,
@@ -222,10 +249,16 @@ pub struct OdriveDrives {
     vel_rev_s: [f32; 2],
     pos_rev: [f32; 2],
     axis_error: [u32; 2],
+    /// Seconds since the axis last heard from the bridge.
+    starved_s: [f32; 2],
 }
 
+/// ODrive's WATCHDOG_TIMER_EXPIRED axis error bit.
+pub const AXIS_ERROR_WATCHDOG_TIMER_EXPIRED: u32 = 0x0000_0800;
 /// ODrive's ESTOP_REQUESTED axis error bit, set by an Estop message.
-pub const AXIS_ERROR_ESTOP_REQUESTED: u32 = 0x0000_0800;
+pub const AXIS_ERROR_ESTOP_REQUESTED: u32 = 0x0000_4000;
+/// ODrive's MOTOR_FAILED axis error bit (what an over-current or driver fault shows as).
+pub const AXIS_ERROR_MOTOR_FAILED: u32 = 0x0000_0040;
 
 impl OdriveDrives {
     pub fn new(bus: &BusConfig) -> Self {
@@ -236,6 +269,7 @@ impl OdriveDrives {
             vel_rev_s: [0.0; 2],
             pos_rev: [0.0; 2],
             axis_error: [0; 2],
+            starved_s: [0.0; 2],
         }
     }
 
@@ -254,14 +288,22 @@ impl OdriveDrives {
             }
             Message::SetControllerMode { control_mode, .. } => self.control_mode[i] = control_mode,
             Message::SetInputVel { vel_rev_s, .. } => self.vel_rev_s[i] = vel_rev_s,
-            Message::Estop { .. } => {
-                self.axis_error[i] |= AXIS_ERROR_ESTOP_REQUESTED;
-                self.axis_state[i] = AXIS_STATE_IDLE;
-            }
+            Message::Estop { .. } => self.disarm(i, AXIS_ERROR_ESTOP_REQUESTED),
             Message::ClearErrors { .. } => self.axis_error[i] = 0,
             Message::Heartbeat { .. } | Message::EncoderEstimates { .. } => return Ok(false),
         }
+        self.starved_s[i] = 0.0;
         Ok(true)
+    }
+
+    /// A drive fault on `side` (e.g. [`AXIS_ERROR_MOTOR_FAILED`]): the axis disarms.
+    pub fn inject_fault(&mut self, side: Side, axis_error: u32) {
+        self.disarm(side.index(), axis_error);
+    }
+
+    fn disarm(&mut self, i: usize, axis_error: u32) {
+        self.axis_error[i] |= axis_error;
+        self.axis_state[i] = AXIS_STATE_IDLE;
     }
 
     /// Sprocket velocities the axes follow now: zero unless in closed-loop velocity control.
@@ -275,10 +317,18 @@ impl OdriveDrives {
         TrackCommand::new(side_rad_s(Side::Right), side_rad_s(Side::Left))
     }
 
-    /// Heartbeat and encoder estimates of both axes for `measured` sprocket velocities over `dt_s`.
+    /// Heartbeat and encoder estimates of both axes for `measured` sprocket velocities over `dt_s`;
+    /// the watchdog of an axis in closed loop runs here.
     pub fn feedback(&mut self, measured: TrackCommand, dt_s: f32, out: &mut Frames) {
+        let timeout_s = f32::from(self.bus.drive_safety.drive_timeout_ms) / 1000.0;
         for side in Side::BOTH {
             let i = side.index();
+            if self.axis_state[i] == AXIS_STATE_CLOSED_LOOP_CONTROL {
+                self.starved_s[i] += dt_s;
+                if self.starved_s[i] >= timeout_s {
+                    self.disarm(i, AXIS_ERROR_WATCHDOG_TIMER_EXPIRED);
+                }
+            }
             let drive = self.bus.side(side);
             let vel_rev_s = drive.motor_rev_s(side_velocity(measured, side));
             self.pos_rev[i] += vel_rev_s * dt_s;

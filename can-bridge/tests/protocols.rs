@@ -3,8 +3,8 @@
 
 use can_bridge::cia402::{self, PowerState};
 use can_bridge::config::{CIA402_RPM_UNITS_PER_REV_S, Config};
-use can_bridge::master::DriveState;
-use can_bridge::{BusConfig, ConfigError, DecodeError, Drives, Frames, Master, ProtocolKind, RawFrame, Setpoint, Side, SideConfig, StopReason, TrackCommand, native, odrive};
+use can_bridge::master::{DriveState, Feedback};
+use can_bridge::{BusConfig, DriveSafety, ConfigError, DecodeError, Drives, Frames, Master, ProtocolKind, RawFrame, Setpoint, Side, SideConfig, StopReason, TrackCommand, native, odrive};
 use proptest::prelude::*;
 
 fn bus(protocol: ProtocolKind) -> BusConfig {
@@ -14,6 +14,7 @@ fn bus(protocol: ProtocolKind) -> BusConfig {
         left: SideConfig { node_id: 6, gear_ratio: 20.0, sign: -1 },
         max_abs_rad_s: 4.0,
         cia402_velocity_units_per_rev_s: CIA402_RPM_UNITS_PER_REV_S,
+        drive_safety: DriveSafety::DEFAULT,
     }
 }
 
@@ -81,6 +82,177 @@ fn every_protocol_carries_every_action_to_the_drives_and_stops() {
         }
         assert_close(drives.setpoint(), command, tolerance(protocol));
     }
+}
+
+const PROTOCOLS: [ProtocolKind; 3] = [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402];
+const STEP_MS: u64 = 10;
+
+/// Master and drives brought up and following `command`; returns the clock [ms].
+fn running(bus: &BusConfig, command: TrackCommand) -> (Master, Drives, u64) {
+    let mut master = Master::new(bus);
+    let mut drives = Drives::new(bus);
+    let mut now_ms = 0;
+    for _ in 0..10 {
+        exchange(&mut master, &mut drives, Setpoint::Stop(StopReason::Idle), now_ms);
+        now_ms += STEP_MS;
+    }
+    for _ in 0..3 {
+        exchange(&mut master, &mut drives, Setpoint::Run(command), now_ms);
+        now_ms += STEP_MS;
+    }
+    assert_close(drives.setpoint(), command, tolerance(bus.protocol));
+    (master, drives, now_ms)
+}
+
+#[test]
+fn every_drive_stops_by_itself_within_its_timeout_when_the_bridge_goes_silent() {
+    for protocol in PROTOCOLS {
+        let bus = bus(protocol);
+        let command = TrackCommand::new(1.0, -1.0);
+        let (_, mut drives, _) = running(&bus, command);
+        // The bridge is gone: nothing reaches the drives any more; they keep reporting.
+        let timeout_ms = u64::from(bus.drive_safety.drive_timeout_ms);
+        let mut silent_ms = 0;
+        while drives.setpoint() != TrackCommand::STOP {
+            assert!(silent_ms <= timeout_ms, "{protocol:?}: still following {:?} after {silent_ms} ms", drives.setpoint());
+            drives.feedback(drives.setpoint(), STEP_MS as f32 / 1000.0);
+            silent_ms += STEP_MS;
+        }
+        // Not before the timeout: one late heartbeat or a few lost commands do not stop a drive.
+        // It counts from the last heartbeat (CiA 402) or command (the others) the drive heard.
+        let fed_every_ms = if protocol == ProtocolKind::Cia402 { u64::from(bus.drive_safety.bridge_heartbeat_ms) } else { STEP_MS };
+        assert!(silent_ms + fed_every_ms >= timeout_ms, "{protocol:?}: stopped after {silent_ms} ms");
+        if let Drives::Cia402(cia) = &drives {
+            assert_eq!(cia.power_states(), [PowerState::QuickStopActive; 2], "0x6007 = 3: quick stop");
+        }
+    }
+}
+
+#[test]
+fn cia402_drives_are_configured_to_watch_the_bridge_before_they_are_enabled() {
+    let bus = bus(ProtocolKind::Cia402);
+    let mut master = Master::new(&bus);
+    let mut sdo_writes = Vec::new();
+    let mut enabled_before_configured = false;
+    let mut heartbeats = 0;
+    let mut drives = Drives::new(&bus);
+    for step in 0..20 {
+        for frame in master.step(Setpoint::Run(TrackCommand::new(1.0, 1.0)), step * STEP_MS) {
+            match cia402::Message::decode(&frame).unwrap() {
+                cia402::Message::SdoRequest { node_id: 5, index, subindex, data, .. } => sdo_writes.push((index, subindex, data)),
+                cia402::Message::Rpdo1 { node_id: 5, controlword: 0x0F, .. } => enabled_before_configured |= sdo_writes.len() < 3,
+                cia402::Message::Heartbeat { node_id, state } => {
+                    assert_eq!((node_id, state), (bus.drive_safety.bridge_node_id, cia402::NMT_STATE_OPERATIONAL));
+                    heartbeats += 1;
+                }
+                _ => {}
+            }
+            let mut replies = Frames::new();
+            drives.receive(&frame, &mut replies).unwrap();
+            replies.iter().for_each(|reply| {
+                let _ = master.receive(reply).unwrap();
+            });
+        }
+        for frame in drives.feedback(drives.setpoint(), STEP_MS as f32 / 1000.0) {
+            master.receive(&frame).unwrap();
+        }
+    }
+    sdo_writes.dedup();
+    let consumer = u32::from(bus.drive_safety.bridge_node_id) << 16 | u32::from(bus.drive_safety.drive_timeout_ms);
+    assert_eq!(sdo_writes, [(0x6060, 0, 3), (0x6007, 0, 3), (0x1016, 1, consumer)]);
+    assert!(!enabled_before_configured);
+    assert!(master.drives_ready());
+    // 200 ms at a 100 ms period.
+    assert_eq!(heartbeats, 2);
+}
+
+#[test]
+fn cia402_drive_refusing_the_heartbeat_consumer_is_a_fault_and_never_enabled() {
+    let bus = bus(ProtocolKind::Cia402);
+    let mut master = Master::new(&bus);
+    let mut faults = Vec::new();
+    for step in 0..20 {
+        for frame in master.step(Setpoint::Run(TrackCommand::new(1.0, 1.0)), step * STEP_MS) {
+            // A drive without 0x1016: aborts that write, acknowledges the others.
+            if let Ok(cia402::Message::SdoRequest { node_id, index, subindex, .. }) = cia402::Message::decode(&frame) {
+                let command = if index == 0x1016 { cia402::SDO_ABORT } else { cia402::SDO_DOWNLOAD_ACK };
+                let data = if index == 0x1016 { cia402::SDO_ABORT_NO_OBJECT } else { 0 };
+                let reply = cia402::Message::SdoResponse { node_id, command, index, subindex, data };
+                if let Some(feedback) = master.receive(&reply.encode()).unwrap() {
+                    faults.extend(feedback.state);
+                }
+            }
+        }
+        for node_id in [5, 6] {
+            let tpdo = cia402::Message::Tpdo1 { node_id, statusword: PowerState::SwitchedOn.statusword(), velocity_actual: 0 };
+            master.receive(&tpdo.encode()).unwrap();
+        }
+    }
+    assert!(faults.contains(&DriveState::Fault(cia402::SDO_ABORT_NO_OBJECT)), "{faults:?}");
+    assert!(!master.drives_ready());
+}
+
+#[test]
+fn a_drive_fault_stops_both_sides_and_only_the_operator_clears_it() {
+    for protocol in PROTOCOLS {
+        let bus = bus(protocol);
+        let command = TrackCommand::new(1.0, 1.0);
+        let (mut master, mut drives, mut now_ms) = running(&bus, command);
+        drives.inject_fault(Side::Right);
+        let mut reported = None;
+        for frame in drives.feedback(drives.setpoint(), 0.01) {
+            if let Some(Feedback { side: Side::Right, state: Some(DriveState::Fault(code)), .. }) = master.receive(&frame).unwrap() {
+                reported = Some(code);
+            }
+        }
+        assert!(reported.is_some(), "{protocol:?}: fault not reported");
+        // What the bridge does on a fault: both sides stopped, for as long as it takes.
+        let mut reset_sent = false;
+        for setpoint in [Setpoint::Stop(StopReason::Fault); 50] {
+            for frame in master.step(setpoint, now_ms) {
+                reset_sent |= is_fault_reset(protocol, &frame);
+                let mut replies = Frames::new();
+                drives.receive(&frame, &mut replies).unwrap();
+                replies.iter().for_each(|reply| {
+                let _ = master.receive(reply).unwrap();
+            });
+            }
+            for frame in drives.feedback(drives.setpoint(), 0.01) {
+                master.receive(&frame).unwrap();
+            }
+            now_ms += STEP_MS;
+            assert_eq!(drives.setpoint(), TrackCommand::STOP, "{protocol:?}: a side still moves");
+        }
+        assert!(!reset_sent, "{protocol:?}: a fault reset went out without the operator");
+        // The operator clears; fresh commands run both sides again.
+        master.clear_faults();
+        for _ in 0..80 {
+            exchange(&mut master, &mut drives, Setpoint::Run(command), now_ms);
+            now_ms += STEP_MS;
+        }
+        assert_close(drives.setpoint(), command, tolerance(protocol));
+    }
+}
+
+fn is_fault_reset(protocol: ProtocolKind, frame: &RawFrame) -> bool {
+    match protocol {
+        ProtocolKind::Native => matches!(native::Message::decode(frame), Ok(native::Message::Command { mode: native::CommandMode::ClearFaults, .. })),
+        ProtocolKind::Odrive => matches!(odrive::Message::decode(frame), Ok(odrive::Message::ClearErrors { .. })),
+        ProtocolKind::Cia402 => {
+            matches!(cia402::Message::decode(frame), Ok(cia402::Message::Rpdo1 { controlword, .. }) if controlword & cia402::CONTROLWORD_FAULT_RESET != 0)
+        }
+    }
+}
+
+#[test]
+fn drive_safety_timing_is_checked_by_name() {
+    let mut config = bus(ProtocolKind::Cia402);
+    config.drive_safety.drive_timeout_ms = 150;
+    assert!(config.validate().unwrap_err().to_string().contains("drive_timeout_ms = 150"));
+    config.drive_safety = DriveSafety { bridge_node_id: 5, ..DriveSafety::DEFAULT };
+    assert!(config.validate().unwrap_err().to_string().contains("bridge_node_id = 5: a drive has this node id"));
+    config.drive_safety = DriveSafety { bridge_heartbeat_ms: 0, ..DriveSafety::DEFAULT };
+    assert!(config.validate().unwrap_err().to_string().contains("bridge_heartbeat_ms = 0"));
 }
 
 #[test]

@@ -3,7 +3,7 @@
 #![no_main]
 
 use can_bridge::config::CIA402_RPM_UNITS_PER_REV_S;
-use can_bridge::{BusConfig, Drives, Frames, Master, ProtocolKind, RawFrame, Setpoint, SideConfig, StopReason, TrackCommand, cia402, native, odrive};
+use can_bridge::{BusConfig, DriveSafety, Drives, Frames, Master, ProtocolKind, RawFrame, Setpoint, SideConfig, StopReason, TrackCommand, cia402, native, odrive};
 use libfuzzer_sys::fuzz_target;
 
 fn bus(protocol: ProtocolKind) -> BusConfig {
@@ -13,6 +13,7 @@ fn bus(protocol: ProtocolKind) -> BusConfig {
         left: SideConfig { node_id: 2, gear_ratio: 12.5, sign: -1 },
         max_abs_rad_s: 4.0,
         cia402_velocity_units_per_rev_s: CIA402_RPM_UNITS_PER_REV_S,
+        drive_safety: DriveSafety::DEFAULT,
     }
 }
 
@@ -50,10 +51,14 @@ fuzz_target!(|data: &[u8]| {
             let mut replies = Frames::new();
             let _ = drives.receive(&frame, &mut replies);
             now_ms += u64::from(*op);
-            let setpoint = match op % 4 {
+            if op % 16 == 15 {
+                master.clear_faults();
+            }
+            let setpoint = match op % 5 {
                 0 => Setpoint::Stop(StopReason::Watchdog),
                 1 => Setpoint::Stop(StopReason::Shutdown),
                 2 => Setpoint::Stop(StopReason::Idle),
+                3 => Setpoint::Stop(StopReason::Fault),
                 _ => Setpoint::Run(TrackCommand::new(f32::from(*op) / 64.0, -1.0).clamped(bus.max_abs_rad_s)),
             };
             for frame in master.step(setpoint, now_ms) {
