@@ -3,7 +3,11 @@
 
 Boots (boot-up message, heartbeat), obeys NMT, takes modes of operation by SDO, runs the
 CiA 402 power state machine on RPDO1 controlwords, follows target velocity in operation enabled
-and reports statusword + velocity actual value in TPDO1. Prints one JSON object per event on
+and reports statusword + velocity actual value in TPDO1. As a real drive does, it consumes the
+heartbeat configured in 0x1016 sub 1 (producer node id << 16 | time in ms): when that heartbeat
+stops for longer than the time, it sends EMCY 0x8130 and reacts as 0x6007 says (1 fault,
+2 disable voltage, 3 quick stop). SIGUSR1 faults the first node (EMCY 0x2310, over-current);
+only a fault reset controlword (bit 7) leaves the fault. Prints one JSON object per event on
 stdout; ends on SIGTERM/SIGINT or after --seconds.
 """
 import argparse
@@ -14,6 +18,7 @@ import sys
 import threading
 import time
 
+import can
 import canopen
 
 EDS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "cia402_drive.eds")
@@ -27,6 +32,9 @@ STATUSWORD = {
     "QUICK STOP ACTIVE": 0x0007,
     "FAULT": 0x0008,
 }
+EMCY_HEARTBEAT_ERROR = 0x8130
+EMCY_OVER_CURRENT = 0x2310
+ENABLED_STATES = ("OPERATION ENABLED", "QUICK STOP ACTIVE")
 
 
 def next_state(state, controlword):
@@ -64,7 +72,7 @@ def next_state(state, controlword):
 
 
 class Drive:
-    def __init__(self, network, node_id, emit):
+    def __init__(self, network, node_id, emit, iface):
         self.node = canopen.LocalNode(node_id, EDS)
         network.add_node(self.node)
         self.node_id = node_id
@@ -78,6 +86,12 @@ class Drive:
         self.node.tpdo.read(from_od=True)
         self.node.rpdo[1].add_callback(self.on_rpdo)
         self.nmt_state = None
+        self.network = network
+        self.iface = iface
+        self.consumer_stop = None  # stops the thread watching the producer's heartbeat
+        self.producer = None  # node id whose heartbeat is consumed
+        self.last_heartbeat = None  # monotonic time of its last heartbeat; None: not monitoring
+        self.report_now = False
 
     def boot(self):
         self.node.nmt.send_command(0x81)  # INITIALISING: sends the boot-up message
@@ -86,6 +100,63 @@ class Drive:
     def on_write(self, index, subindex, od, data):
         if index == 0x6060:
             self.emit(event="mode_of_operation", node=self.node_id, value=int.from_bytes(data, "little", signed=True))
+        elif index == 0x6007:
+            self.emit(event="abort_connection_option", node=self.node_id, value=int.from_bytes(data, "little", signed=True))
+        elif index == 0x1016 and subindex == 1:
+            value = int.from_bytes(data, "little")
+            producer, time_ms = (value >> 16) & 0x7F, value & 0xFFFF
+            with self.lock:
+                if self.consumer_stop is not None:
+                    self.consumer_stop.set()
+                self.producer, self.consumer_time_s, self.last_heartbeat = producer, time_ms / 1000.0, None
+                if time_ms:
+                    self.consumer_stop = threading.Event()
+                    args = (producer, self.consumer_stop)
+                    threading.Thread(target=self.consume_heartbeat, args=args, daemon=True).start()
+            self.emit(event="heartbeat_consumer", node=self.node_id, producer=producer, time_ms=time_ms)
+
+    def consume_heartbeat(self, producer, stop):
+        """The producer's heartbeats on a socket of their own (a kernel filter), as a drive's
+        firmware takes them apart from process data: a backlog of PDOs cannot delay them."""
+        bus = can.Bus(interface="socketcan", channel=self.iface, can_filters=[{"can_id": 0x700 + producer, "can_mask": 0x7FF}])
+        while not stop.is_set():
+            message = bus.recv(0.05)
+            if message is not None:
+                with self.lock:
+                    # CiA 301: monitoring starts with the first heartbeat received. The kernel's
+                    # receive time (epoch seconds), not when python got round to the frame.
+                    self.last_heartbeat = message.timestamp
+        bus.shutdown()
+
+    def watch_heartbeat(self):
+        """The consumer: a heartbeat silent for longer than its time triggers 0x6007's reaction."""
+        with self.lock:
+            if self.last_heartbeat is None or time.time() - self.last_heartbeat < self.consumer_time_s:
+                return
+            silent_s = time.time() - self.last_heartbeat
+            self.last_heartbeat = None
+            option = self.node.sdo["Abort connection option code"].raw
+            old = self.state
+            if option == 1:
+                self.state = "FAULT"
+            elif option == 2 and old in ENABLED_STATES:
+                self.state = "SWITCH ON DISABLED"
+            elif option == 3 and old in ENABLED_STATES:
+                self.state = "QUICK STOP ACTIVE"
+            self.target_velocity = 0
+            self.report_now = True
+        self.node.emcy.send(EMCY_HEARTBEAT_ERROR, 0x01)
+        self.emit(event="heartbeat_lost", node=self.node_id, producer=self.producer, silent_ms=round(silent_s * 1000, 1), state=self.state)
+        self.emit_velocity_change()
+
+    def fault(self):
+        with self.lock:
+            self.state = "FAULT"
+            self.target_velocity = 0
+            self.report_now = True
+        self.node.emcy.send(EMCY_OVER_CURRENT, 0x03)
+        self.emit(event="fault", node=self.node_id, code=EMCY_OVER_CURRENT, state=self.state)
+        self.emit_velocity_change()
 
     def on_rpdo(self, pdo_map):
         if self.node.nmt.state != "OPERATIONAL":
@@ -105,11 +176,17 @@ class Drive:
             self.emit_velocity_change()
 
     def emit_velocity_change(self):
-        if getattr(self, "_last_emitted_velocity", None) != self.target_velocity:
-            self._last_emitted_velocity = self.target_velocity
+        if getattr(self, "_last_emitted_velocity", None) != (self.target_velocity, self.state):
+            self._last_emitted_velocity = (self.target_velocity, self.state)
             self.emit(event="velocity", node=self.node_id, value=self.target_velocity, state=self.state)
 
-    def report(self):
+    def report(self, periodic):
+        """TPDO1 every period, and at once after the drive changed state by itself."""
+        with self.lock:
+            due = periodic or self.report_now
+            self.report_now = False
+        if not due:
+            return
         nmt = self.node.nmt.state
         if nmt != self.nmt_state:
             self.nmt_state = nmt
@@ -129,6 +206,7 @@ def main():
     parser.add_argument("--nodes", type=int, nargs="+", required=True)
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--tpdo-period-ms", type=float, default=20.0)
+    parser.add_argument("--watch-period-ms", type=float, default=5.0, help="how often the heartbeat consumer looks")
     args = parser.parse_args()
 
     started = time.monotonic()
@@ -140,19 +218,29 @@ def main():
             print(json.dumps(fields), flush=True)
 
     stop = threading.Event()
+    fault = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGUSR1, lambda *_: fault.set())
     network = canopen.Network()
     network.connect(interface="socketcan", channel=args.iface)
-    drives = [Drive(network, node_id, emit) for node_id in args.nodes]
+    drives = [Drive(network, node_id, emit, args.iface) for node_id in args.nodes]
     for drive in drives:
         drive.boot()
     emit(event="ready")
     deadline = started + args.seconds
+    next_tpdo = time.monotonic()
     while not stop.is_set() and time.monotonic() < deadline:
+        if fault.is_set():
+            fault.clear()
+            drives[0].fault()
+        periodic = time.monotonic() >= next_tpdo
+        if periodic:
+            next_tpdo += args.tpdo_period_ms / 1000.0
         for drive in drives:
-            drive.report()
-        stop.wait(args.tpdo_period_ms / 1000.0)
+            drive.watch_heartbeat()
+            drive.report(periodic)
+        stop.wait(args.watch_period_ms / 1000.0)
     network.disconnect()
     emit(event="exit")
     return 0

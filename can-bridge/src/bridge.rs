@@ -105,9 +105,9 @@ pub struct Bridge {
     drives: [DriveWatch; 2],
     /// The latched fault that holds both tracks stopped.
     fault: Option<(Side, u32)>,
-    /// `--clear-faults`: the first fault reported is cleared instead of latched (a drive left
-    /// faulted from before the bridge started).
-    clear_first_fault: bool,
+    /// `--clear-faults`, per side: the first fault a drive reports before the first fresh command
+    /// is cleared instead of latched (a drive left faulted from before the bridge started).
+    clear_first_fault: [bool; 2],
     stats: Stats,
 }
 
@@ -127,14 +127,15 @@ impl Bridge {
             started: now,
             drives: [DriveWatch::default(); 2],
             fault: None,
-            clear_first_fault: false,
+            clear_first_fault: [false; 2],
             stats: Stats::default(),
         }
     }
 
-    /// The operator's `--clear-faults`: a fault the drives report at start-up is cleared once.
+    /// The operator's `--clear-faults`: the first fault each drive reports before the first fresh
+    /// command is cleared, once.
     pub fn clear_faults_at_start(&mut self) {
-        self.clear_first_fault = true;
+        self.clear_first_fault = [true; 2];
     }
 
     /// The drive fault holding the tracks stopped, if any.
@@ -174,6 +175,8 @@ impl Bridge {
         }
         self.command = clamped;
         self.last_fresh = Some(now);
+        // --clear-faults is for faults present at start-up: once operating, every fault latches.
+        self.clear_first_fault = [false; 2];
         if self.watchdog_tripped {
             self.watchdog_tripped = false;
             events.push(Event::Resumed);
@@ -263,7 +266,7 @@ impl Bridge {
     }
 
     fn on_fault(&mut self, side: Side, code: u32, now: Instant, events: &mut Vec<Event>) {
-        if std::mem::take(&mut self.clear_first_fault) {
+        if std::mem::take(&mut self.clear_first_fault[side.index()]) {
             // The operator's --clear-faults; errors of this send surface at the next tick.
             let _ = self.clear_faults(now, events);
             return;

@@ -34,8 +34,9 @@ enum Command {
         /// Loopback UDP address for postcard commands, overriding the config's udp_listen.
         #[arg(long)]
         udp: Option<String>,
-        /// Clear a fault the drives report at start-up (once). Without it a faulted drive keeps
-        /// both tracks stopped until `clear-faults` is sent on stdin.
+        /// Clear the first fault each drive reports before the first command (a drive left
+        /// faulted before the bridge started), once. Without it a faulted drive keeps both tracks stopped until
+        /// `clear-faults` is sent on stdin.
         #[arg(long)]
         clear_faults: bool,
     },

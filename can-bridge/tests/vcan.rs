@@ -9,7 +9,7 @@ use can_bridge::bus::{CanBus, Received};
 use can_bridge::cia402::Cia402Master;
 use can_bridge::config::Config;
 use can_bridge::native::{self, CommandMode};
-use can_bridge::{ACTION_TABLE, Drives, Frames, ProtocolKind, RawFrame, Side, TrackCommand, odrive, report};
+use can_bridge::{ACTION_TABLE, Drives, Frames, ProtocolKind, RawFrame, Side, TrackCommand, cia402, odrive, report};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -19,11 +19,21 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 const CRATE_DIR: &str = env!("CARGO_MANIFEST_DIR");
-/// Peers start slowly in an emulated VM (python imports): how long to wait for their "ready".
-const PEER_START_TIMEOUT: Duration = Duration::from_secs(120);
+/// Peers start slowly in an emulated VM (python imports over 9p take 60-90 s under TCG): how
+/// long to wait for their "ready".
+const PEER_START_TIMEOUT: Duration = Duration::from_secs(240);
 /// Sent until candump shows it is capturing; no protocol here uses it.
 const CANDUMP_MARKER_ID: u16 = 0x7AB;
 static BUS_LOCK: Mutex<()> = Mutex::new(());
+/// The drive-side stop timing of the tests with python drives: python under QEMU's emulation
+/// handles a frame tens of milliseconds late and falls behind 200 PDOs a second, so the tests
+/// command every 50 ms, with 200 ms heartbeats and a 400 ms drive timeout: the same ratio of 2
+/// heartbeats as the defaults (a real drive's firmware reacts within a millisecond).
+const PYTHON_PEER_SAFETY: [(&str, &str); 3] = [
+    ("command_period_ms = 10", "command_period_ms = 50"),
+    ("bridge_heartbeat_ms = 100", "bridge_heartbeat_ms = 200"),
+    ("drive_timeout_ms = 250", "drive_timeout_ms = 400"),
+];
 
 fn iface() -> String {
     std::env::var("CAN_BRIDGE_TEST_IFACE").unwrap_or_else(|_| "vcan0".to_string())
@@ -80,11 +90,12 @@ struct BridgeProcess {
 }
 
 impl BridgeProcess {
-    fn start(config: &Path) -> BridgeProcess {
-        let stderr_path = config.with_extension("stderr");
+    fn start(config: &Path, flags: &[&str]) -> BridgeProcess {
+        let stderr_path = config.with_extension(format!("{}.stderr", flags.len()));
         let child = Command::new(env!("CARGO_BIN_EXE_can-bridge"))
             .args(["run", "--config"])
             .arg(config)
+            .args(flags)
             .stdin(Stdio::piped())
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&stderr_path).unwrap())
@@ -116,6 +127,21 @@ impl BridgeProcess {
         let status = wait_with_timeout(&mut self.child, Duration::from_secs(20));
         let stderr = self.stderr();
         (status, stderr.clone(), stats_of(&stderr))
+    }
+}
+
+/// A failing test must not leave its processes on the bus for the next one.
+impl Drop for BridgeProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Peer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
     }
 }
 
@@ -243,7 +269,7 @@ fn native_frames_match_the_commands_in_candump_and_cantools() {
     let _bus = lock_bus();
     let (path, config) = config_file("native", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 2000")]);
     let candump = Candump::start("native");
-    let mut bridge = BridgeProcess::start(&path);
+    let mut bridge = BridgeProcess::start(&path, &[]);
     std::thread::sleep(Duration::from_millis(300));
     let mut expected: Vec<TrackCommand> = ACTION_TABLE.to_vec();
     let lines: Vec<String> = (0..9).map(|a| a.to_string()).chain(["10 -10".to_string(), "-0.123 3.5".to_string()]).collect();
@@ -314,7 +340,7 @@ fn watchdog_stops_the_tracks_on_the_bus_after_the_timeout() {
     let _bus = lock_bus();
     let (path, config) = config_file("native", &[]);
     let candump = Candump::start("watchdog");
-    let mut bridge = BridgeProcess::start(&path);
+    let mut bridge = BridgeProcess::start(&path, &[]);
     std::thread::sleep(Duration::from_millis(300));
     bridge.send("1.5 1.5");
     std::thread::sleep(Duration::from_millis(600));
@@ -343,7 +369,7 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
     let nodes = [config.right.node_id, config.left.node_id];
     let candump = Candump::start("odrive");
     let peer = Peer::start("odrive_peer.py", &["--iface".into(), iface(), "--nodes".into(), nodes[0].to_string(), nodes[1].to_string()]);
-    let mut bridge = BridgeProcess::start(&path);
+    let mut bridge = BridgeProcess::start(&path, &[]);
     let deadline = Instant::now() + Duration::from_secs(10);
     while !bridge.stderr().contains("left drive state: Enabled") || !bridge.stderr().contains("right drive state: Enabled") {
         assert!(Instant::now() < deadline, "drives not reported enabled: {}", bridge.stderr());
@@ -397,11 +423,12 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
 #[ignore = "needs vcan: scripts/vcan/run-with-vcan.sh"]
 fn canopen_cia402_drive_is_started_enabled_follows_and_quick_stops() {
     let _bus = lock_bus();
-    let (path, config) = config_file("cia402", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 400")]);
+    let [period, heartbeat, timeout] = PYTHON_PEER_SAFETY;
+    let (path, config) = config_file("cia402", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 400"), period, heartbeat, timeout]);
     let bus = config.bus();
     let nodes = [config.right.node_id, config.left.node_id];
     let peer = Peer::start("cia402_drive.py", &["--iface".into(), iface(), "--nodes".into(), nodes[0].to_string(), nodes[1].to_string()]);
-    let mut bridge = BridgeProcess::start(&path);
+    let mut bridge = BridgeProcess::start(&path, &[]);
     let deadline = Instant::now() + Duration::from_secs(20);
     while peer.events().iter().filter(|e| e["event"] == "controlword" && e["state"] == "OPERATION ENABLED").count() < 2 {
         assert!(Instant::now() < deadline, "drives not enabled: {:?}\n{}", peer.events(), bridge.stderr());
@@ -453,7 +480,7 @@ fn canopen_cia402_drive_is_started_enabled_follows_and_quick_stops() {
 fn bus_going_down_ends_the_bridge_with_a_clear_error_after_backoff() {
     let _bus = lock_bus();
     let (path, _) = config_file("native", &[]);
-    let mut bridge = BridgeProcess::start(&path);
+    let mut bridge = BridgeProcess::start(&path, &[]);
     std::thread::sleep(Duration::from_millis(300));
     bridge.send("1 1");
     std::thread::sleep(Duration::from_millis(50));
@@ -478,7 +505,7 @@ fn garbage_frames_are_counted_and_ignored_while_commands_flow() {
     let _bus = lock_bus();
     let (path, _) = config_file("native", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 5000")]);
     let candump = Candump::start("garbage");
-    let mut bridge = BridgeProcess::start(&path);
+    let mut bridge = BridgeProcess::start(&path, &[]);
     std::thread::sleep(Duration::from_millis(300));
     bridge.send("1 1");
     let injector = CanBus::open(&iface()).unwrap();
@@ -589,6 +616,8 @@ fn library_bridge_drives_simulated_drives_for_every_protocol() {
         let mut events = Vec::new();
         run(&mut bridge, &receiver, &bridge_stop, |event| events.push(event.clone())).unwrap();
         sender.join().unwrap();
+        // The drives' thread may still be reading the shutdown frames (slow in an emulated VM).
+        std::thread::sleep(Duration::from_millis(500));
         assert!(bridge.master().drives_ready(), "{protocol:?}: drives not ready; events {events:?}");
         assert!(!events.iter().any(|e| matches!(e, Event::BadFrame(_))), "{events:?}");
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -601,4 +630,293 @@ fn library_bridge_drives_simulated_drives_for_every_protocol() {
         figures.insert(protocol.name().to_string(), json!({"frames_decoded_by_drives": frames_decoded, "feedback_frames": bridge.stats().feedback_frames}));
     }
     report::update("drives_api", Value::Object(figures)).unwrap();
+}
+
+/// Ids of the frames the bridge sends in `protocol` (what keeps a drive's watchdog fed).
+fn sent_by_bridge(protocol: ProtocolKind, config: &Config, frame: &RawFrame) -> bool {
+    let Some(id) = frame.standard_id() else { return false };
+    let drive_nodes = [config.right.node_id, config.left.node_id];
+    match protocol {
+        ProtocolKind::Native => id == native::COMMAND_ID,
+        ProtocolKind::Odrive => {
+            drive_nodes.contains(&((id >> 5) as u8))
+                && [odrive::CMD_ESTOP, odrive::CMD_SET_AXIS_STATE, odrive::CMD_SET_CONTROLLER_MODE, odrive::CMD_SET_INPUT_VEL, odrive::CMD_CLEAR_ERRORS]
+                    .contains(&((id & 0x1F) as u8))
+        }
+        ProtocolKind::Cia402 => {
+            let node = (id & 0x7F) as u8;
+            id == cia402::NMT_ID
+                || (id & !0x7F == cia402::HEARTBEAT_BASE && node == config.bridge_node_id)
+                || ([cia402::RPDO1_BASE, cia402::SDO_REQUEST_BASE].contains(&(id & !0x7F)) && drive_nodes.contains(&node))
+        }
+    }
+}
+
+/// The drive on `frame`'s node, if the frame reports it standing still after stopping itself.
+fn stopped_by_itself(protocol: ProtocolKind, frame: &RawFrame) -> Option<u8> {
+    match protocol {
+        ProtocolKind::Native => match native::Message::decode(frame) {
+            Ok(native::Message::Feedback { side, state: native::NativeDriveState::TimedOut, sprocket_rad_s, .. }) if sprocket_rad_s == 0.0 => {
+                Some(side.index() as u8)
+            }
+            _ => None,
+        },
+        ProtocolKind::Odrive => match odrive::Message::decode(frame) {
+            Ok(odrive::Message::Heartbeat { node_id, axis_error, axis_state, .. })
+                if axis_error & odrive::AXIS_ERROR_WATCHDOG_TIMER_EXPIRED != 0 && u32::from(axis_state) == odrive::AXIS_STATE_IDLE =>
+            {
+                Some(node_id)
+            }
+            _ => None,
+        },
+        ProtocolKind::Cia402 => match cia402::Message::decode(frame) {
+            Ok(cia402::Message::Tpdo1 { node_id, statusword, velocity_actual: 0 })
+                if cia402::PowerState::from_statusword(statusword) == Some(cia402::PowerState::QuickStopActive) =>
+            {
+                Some(node_id)
+            }
+            _ => None,
+        },
+    }
+}
+
+/// The project's simulated drives on their own socket (the native protocol's drive side),
+/// reporting every 20 ms with the real elapsed time, so their drive timeout runs on the wall clock.
+struct SimulatedDrives {
+    stop: Arc<AtomicBool>,
+    thread: std::thread::JoinHandle<()>,
+    setpoint: Arc<Mutex<TrackCommand>>,
+}
+
+impl SimulatedDrives {
+    fn start(config: &Config) -> SimulatedDrives {
+        let stop = Arc::new(AtomicBool::new(false));
+        let setpoint = Arc::new(Mutex::new(TrackCommand::STOP));
+        let (bus, drive_bus) = (config.bus(), CanBus::open(&config.interface).unwrap());
+        let (thread_stop, thread_setpoint) = (stop.clone(), setpoint.clone());
+        let thread = std::thread::spawn(move || {
+            let mut drives = Drives::new(&bus);
+            let mut last_feedback = Instant::now();
+            while !thread_stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if let Some(Received::Data(frame)) = drive_bus.recv(Duration::from_millis(2)).unwrap() {
+                    let mut replies = Frames::new();
+                    let _ = drives.receive(&frame, &mut replies);
+                    replies.iter().for_each(|reply| drive_bus.send(reply).unwrap());
+                }
+                let elapsed = last_feedback.elapsed();
+                if elapsed >= Duration::from_millis(20) {
+                    last_feedback = Instant::now();
+                    let now = drives.setpoint();
+                    *thread_setpoint.lock().unwrap() = now;
+                    drives.feedback(now, elapsed.as_secs_f32()).iter().for_each(|frame| drive_bus.send(frame).unwrap());
+                }
+            }
+        });
+        SimulatedDrives { stop, thread, setpoint }
+    }
+
+    fn following(&self) -> bool {
+        *self.setpoint.lock().unwrap() != TrackCommand::STOP
+    }
+
+    fn stop(self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        self.thread.join().unwrap();
+    }
+}
+
+/// Each protocol's independent drive: the python-canopen drive, the python-can ODrive (watchdog
+/// enabled with the config's drive timeout), or the project's simulated native drives.
+enum DrivePeer {
+    Python(Peer),
+    Simulated(SimulatedDrives),
+}
+
+impl DrivePeer {
+    fn start(protocol: ProtocolKind, config: &Config) -> DrivePeer {
+        let nodes = vec!["--iface".into(), iface(), "--nodes".into(), config.right.node_id.to_string(), config.left.node_id.to_string()];
+        match protocol {
+            ProtocolKind::Native => DrivePeer::Simulated(SimulatedDrives::start(config)),
+            ProtocolKind::Odrive => {
+                let watchdog = ["--watchdog-timeout-ms".to_string(), config.drive_timeout_ms.to_string()];
+                DrivePeer::Python(Peer::start("odrive_peer.py", &[nodes, watchdog.to_vec()].concat()))
+            }
+            ProtocolKind::Cia402 => DrivePeer::Python(Peer::start("cia402_drive.py", &nodes)),
+        }
+    }
+
+    /// Both drives follow a non-zero command.
+    fn following(&self, protocol: ProtocolKind) -> bool {
+        match self {
+            DrivePeer::Simulated(drives) => drives.following(),
+            DrivePeer::Python(peer) => {
+                let events = peer.events();
+                let moving = |e: &&Value| match protocol {
+                    ProtocolKind::Odrive => e["event"] == "input_vel" && e["state"] == 8 && e["value"] != 0.0,
+                    _ => e["event"] == "velocity" && e["state"] == "OPERATION ENABLED" && e["value"] != 0,
+                };
+                let mut nodes: Vec<&Value> = events.iter().filter(moving).map(|e| &e["node"]).collect();
+                nodes.sort_by_key(|n| n.as_u64());
+                nodes.dedup();
+                nodes.len() == 2
+            }
+        }
+    }
+
+    fn stop(self) -> Vec<Value> {
+        match self {
+            DrivePeer::Simulated(drives) => {
+                drives.stop();
+                Vec::new()
+            }
+            DrivePeer::Python(peer) => peer.stop(),
+        }
+    }
+}
+
+fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !done() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+const PROTOCOLS: [ProtocolKind; 3] = [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402];
+
+/// On each protocol, with one independent drive peer (python starts slowly in the VM):
+/// 1. kill -9 of the bridge while both tracks run: no stop frame ever comes, and each drive stops
+///    by itself within 3 of the bridge's heartbeat periods (measured on the bus, by candump);
+/// 2. a new bridge (`--clear-faults`: the operator restarts it knowing the drives timed out) runs
+///    them again; then a drive faults: the bridge reports it and stops the other side too, never
+///    resets the fault by itself, and runs again only after `clear-faults` and a fresh command.
+#[test]
+#[ignore = "needs vcan: scripts/vcan/run-with-vcan.sh"]
+fn drives_stop_when_the_bridge_dies_and_a_fault_waits_for_the_operator() {
+    let _bus = lock_bus();
+    let (mut stop_figures, mut fault_figures) = (serde_json::Map::new(), serde_json::Map::new());
+    for protocol in PROTOCOLS {
+        let [period, heartbeat, timeout] = PYTHON_PEER_SAFETY;
+        let replacements = [("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 60000"), period, heartbeat, timeout];
+        let (path, config) = config_file(protocol.name(), &replacements);
+        let candump = Candump::start(&format!("dies-{}", protocol.name()));
+        let drives = DrivePeer::start(protocol, &config);
+        let mut bridge = BridgeProcess::start(&path, &[]);
+        bridge.send("1.5 1.5");
+        wait_for(&format!("{protocol:?} drives to follow"), Duration::from_secs(20), || drives.following(protocol));
+        std::thread::sleep(Duration::from_millis(300));
+        signal(&bridge.child, libc::SIGKILL);
+        wait_with_timeout(&mut bridge.child, Duration::from_secs(10));
+        std::thread::sleep(Duration::from_millis(1000));
+        let marker = CanBus::open(&iface()).unwrap();
+        marker.send(&RawFrame::standard(CANDUMP_MARKER_ID, &[1])).unwrap();
+        if let DrivePeer::Python(peer) = &drives {
+            fault_figures.insert(protocol.name().into(), fault_waits_for_the_operator(protocol, &config, &path, peer, &marker));
+        }
+        let events = drives.stop();
+        let (_, frames) = candump.stop();
+        let killed_phase = frames.iter().position(|(_, f)| f.standard_id() == Some(CANDUMP_MARKER_ID) && f.data() == [1]).expect("marker 1");
+        stop_figures.insert(protocol.name().into(), stop_after_bridge_death(protocol, &config, &frames[..killed_phase], &events));
+        if protocol != ProtocolKind::Native {
+            let cleared_at = frames.iter().position(|(_, f)| f.standard_id() == Some(CANDUMP_MARKER_ID) && f.data() == [2]).expect("marker 2");
+            let faulted_at = frames.iter().position(|(_, f)| faulted(protocol, f)).expect("no fault on the bus");
+            let resets_before = frames[faulted_at..cleared_at].iter().filter(|(_, f)| is_fault_reset(protocol, f)).count();
+            let resets_after = frames[cleared_at..].iter().filter(|(_, f)| is_fault_reset(protocol, f)).count();
+            assert!(faulted_at < cleared_at, "{protocol:?}: the fault came after the clear");
+            assert_eq!(resets_before, 0, "{protocol:?}: fault resets sent before the operator asked");
+            assert!(resets_after >= 1, "{protocol:?}: no fault reset after clear-faults");
+            let figures = fault_figures.get_mut(protocol.name()).and_then(Value::as_object_mut).unwrap();
+            figures.insert("automatic_fault_resets".into(), json!(resets_before));
+            figures.insert("resets_after_clear".into(), json!(resets_after));
+        }
+    }
+    report::update("drive_stop_after_bridge_killed", Value::Object(stop_figures)).unwrap();
+    report::update("drive_faults", Value::Object(fault_figures)).unwrap();
+}
+
+/// The time from the bridge's last frame to the later of the two drives' reports that it stands still.
+fn stop_after_bridge_death(protocol: ProtocolKind, config: &Config, frames: &[(f64, RawFrame)], events: &[Value]) -> Value {
+    let last_bridge_s = frames.iter().filter(|(_, f)| sent_by_bridge(protocol, config, f)).map(|(t, _)| *t).fold(f64::NAN, f64::max);
+    let mut stopped_at: Vec<(u8, f64)> = Vec::new();
+    for (t, frame) in frames.iter().filter(|(t, _)| *t >= last_bridge_s) {
+        if let Some(drive) = stopped_by_itself(protocol, frame).filter(|d| !stopped_at.iter().any(|(seen, _)| seen == d)) {
+            stopped_at.push((drive, (t - last_bridge_s) * 1e3));
+        }
+    }
+    assert_eq!(stopped_at.len(), 2, "{protocol:?}: drives that stopped by themselves {stopped_at:?}; peer {events:?}");
+    let stop_after_ms = stopped_at.iter().map(|(_, ms)| *ms).fold(0.0, f64::max);
+    let heartbeat_ms = f64::from(config.bridge_heartbeat_ms);
+    let timeout_ms = f64::from(config.drive_timeout_ms);
+    // It counts from the last frame that fed it: a command (every period) or a heartbeat.
+    let fed_every_ms = if protocol == ProtocolKind::Cia402 { heartbeat_ms } else { config.command_period_ms as f64 };
+    assert!(stop_after_ms >= timeout_ms - fed_every_ms - 1.0, "{protocol:?}: stopped {stop_after_ms} ms after the bridge, before its timeout");
+    assert!(stop_after_ms <= 3.0 * heartbeat_ms, "{protocol:?}: stopped {stop_after_ms} ms after the bridge (3 heartbeat periods: {})", 3.0 * heartbeat_ms);
+    eprintln!("{protocol:?}: drives stopped {stop_after_ms:.1} ms after the bridge's last frame");
+    json!({"bridge_heartbeat_ms": heartbeat_ms, "drive_timeout_ms": timeout_ms, "stop_after_bridge_death_ms": stop_after_ms, "heartbeat_periods": stop_after_ms / heartbeat_ms})
+}
+
+/// Phase 2 on a python peer whose drives stopped by themselves: a new bridge, a fault, the clear.
+fn fault_waits_for_the_operator(protocol: ProtocolKind, config: &Config, path: &Path, peer: &Peer, marker: &CanBus) -> Value {
+    let mut bridge = BridgeProcess::start(path, &["--clear-faults"]);
+    let following_since = |from: usize| {
+        let events = peer.events();
+        let mut nodes: Vec<i64> = events[from.min(events.len())..]
+            .iter()
+            .filter(|e| match protocol {
+                ProtocolKind::Odrive => e["event"] == "input_vel" && e["state"] == 8 && e["value"] != 0.0,
+                _ => e["event"] == "velocity" && e["state"] == "OPERATION ENABLED" && e["value"] != 0,
+            })
+            .filter_map(|e| e["node"].as_i64())
+            .collect();
+        nodes.sort();
+        nodes.dedup();
+        nodes.len() == 2
+    };
+    let restarted_at = peer.events().len();
+    std::thread::sleep(Duration::from_millis(500));
+    bridge.send("1.5 1.5");
+    wait_for(&format!("{protocol:?} drives to follow a restarted bridge"), Duration::from_secs(20), || following_since(restarted_at));
+    signal(&peer.child, libc::SIGUSR1);
+    wait_for("the fault report", Duration::from_secs(10), || bridge.stderr().contains("right drive fault"));
+    // Commands while faulted change nothing; the fault holds for as long as nobody clears it.
+    for _ in 0..3 {
+        bridge.send("1.5 1.5");
+        std::thread::sleep(Duration::from_millis(300));
+    }
+    let other = i64::from(config.left.node_id);
+    let other_stopped = |e: &Value| match protocol {
+        ProtocolKind::Odrive => e["event"] == "estop" && e["node"] == other,
+        _ => e["event"] == "controlword" && e["node"] == other && e["state"] == "QUICK STOP ACTIVE",
+    };
+    assert!(peer.events()[restarted_at..].iter().any(other_stopped), "{protocol:?}: the healthy drive was not stopped: {:?}", peer.events());
+    marker.send(&RawFrame::standard(CANDUMP_MARKER_ID, &[2])).unwrap();
+    let cleared_at = peer.events().len();
+    bridge.send("clear-faults");
+    std::thread::sleep(Duration::from_millis(300));
+    bridge.send("1 1");
+    wait_for(&format!("{protocol:?} drives to follow after the clear"), Duration::from_secs(20), || following_since(cleared_at));
+    let (status, stderr, stats) = bridge.stop(libc::SIGTERM);
+    assert!(status.success(), "{stderr}");
+    assert!(stderr.contains("faults cleared on the operator's request"), "{stderr}");
+    // One fault, and two clears: --clear-faults of the drives' timeout error (ODrive) or none
+    // (CiA 402 quick stop is no fault), and the operator's.
+    assert_eq!(stats["drive_faults"].as_u64(), Some(1), "{stats}");
+    json!({"drive_faults": 1, "fault_clears": stats["fault_clears"]})
+}
+
+/// A drive's own report of a fault on the bus (ODrive axis error, CiA 402 emergency).
+fn faulted(protocol: ProtocolKind, frame: &RawFrame) -> bool {
+    match protocol {
+        ProtocolKind::Odrive => {
+            matches!(odrive::Message::decode(frame), Ok(odrive::Message::Heartbeat { axis_error, .. }) if axis_error & odrive::AXIS_ERROR_MOTOR_FAILED != 0)
+        }
+        _ => matches!(cia402::Message::decode(frame), Ok(cia402::Message::Emergency { error_code: cia402::EMCY_OVER_CURRENT, .. })),
+    }
+}
+
+fn is_fault_reset(protocol: ProtocolKind, frame: &RawFrame) -> bool {
+    match protocol {
+        ProtocolKind::Odrive => matches!(odrive::Message::decode(frame), Ok(odrive::Message::ClearErrors { .. })),
+        _ => matches!(cia402::Message::decode(frame), Ok(cia402::Message::Rpdo1 { controlword, .. }) if controlword & cia402::CONTROLWORD_FAULT_RESET != 0),
+    }
 }

@@ -146,10 +146,10 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     }
     let last = frames.last().map(|f| f.info);
     println!(
-        "p = {:+.4} m, {} steps, end {:?}, went over {}; wrote {}",
+        "p = {:+.4} m, {} steps, end {}, went over {}; wrote {}",
         env.entry_p_m(),
         last.map_or(0, |i| i.step),
-        last.and_then(|i| i.end),
+        last.and_then(|i| i.end).map_or("none (still running)", |end| end.name()),
         last.is_some_and(|i| i.went_over),
         args.out.display()
     );

@@ -12,7 +12,7 @@ use crate::scenario::Scenario;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
-    /// DQN hyperparameters (TOML); built-in defaults are the paper's (configs/dqn.toml).
+    /// DQN hyperparameters (TOML); the built-in defaults are configs/dqn.toml, the paper's own configs/paper.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Physical scenario (TOML); default: the built-in randomised one (scenarios/randomized.toml).

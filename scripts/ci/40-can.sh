@@ -6,7 +6,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 repo=$PWD
-scripts/need apt qemu-system-x86 busybox-static cpio can-utils iproute2 file
+scripts/need apt qemu-system-x86 busybox-static cpio can-utils iproute2 file systemd
 scripts/need pip python-can cantools canopen
 
 cargo test --release -p can-bridge
@@ -17,13 +17,40 @@ CARGO_TARGET_DIR=target/thumb scripts/thumb-cargo thumbv7em-none-eabihf build --
 test_binary=$(scripts/test-binary can-bridge vcan)
 bridge_binary=$(dirname "$(dirname "$test_binary")")/can-bridge
 [ -x "$bridge_binary" ] || { echo "40-can: bridge binary $bridge_binary missing" >&2; exit 1; }
+# Installable on the robot (issue 14): `cargo install` outside the repository, a copied config,
+# and the systemd unit checked by systemd itself with the installed paths.
+install_root=/var/tmp/crawler-can-bridge-install
+rm -rf "$install_root"
+cargo install --quiet --locked --path can-bridge --root "$install_root" --target-dir target
+mkdir -p "$install_root/etc"
+sed '/^udp_listen/d' can-bridge/config/native.toml >"$install_root/etc/native.toml"
+sed -e "s|/usr/local/bin/can-bridge|$install_root/bin/can-bridge|" \
+    -e "s|/usr/local/bin/can0-up.sh|$repo/can-bridge/deploy/can0-up.sh|" \
+    can-bridge/deploy/can-bridge.service >"$install_root/can-bridge.service"
+unit_problems=$(systemd-analyze verify "$install_root/can-bridge.service" 2>&1 || true)
+[ -z "$unit_problems" ] || { echo "40-can: can-bridge.service: $unit_problems" >&2; exit 1; }
+
 mkdir -p target/reports
 rm -f target/reports/can-bridge.json
 VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh bash -c '
     set -e
     "$1" --include-ignored --test-threads=1 --color never
     "$2" bench --iface vcan0 --rate-hz 1000 --seconds 5 --report
-' vcan-suite "$test_binary" "$bridge_binary"
+    # The installed bridge, run from its own directory: right 1 rad/s, left 1 rad/s (sign -1).
+    cd "$3"
+    candump -L vcan0 >/tmp/installed.candump & dump=$!
+    sleep 1
+    status=0
+    (echo "1 1"; sleep 1) | timeout -s TERM 3 bin/can-bridge run --config etc/native.toml 2>/tmp/installed.err || status=$?
+    kill -INT $dump; wait $dump || true
+    run_frames=$(grep -c " 100#E80318FC00" /tmp/installed.candump || true)
+    if [ "$status" != 124 ] || [ "$run_frames" -lt 10 ]; then
+        cat /tmp/installed.err >&2
+        echo "40-can: the installed can-bridge (status $status) sent $run_frames run frames" >&2
+        exit 1
+    fi
+    printf "{\"install_root\": \"%s\", \"run_frames_on_bus\": %s}\n" "$3" "$run_frames" >"$4/can-bridge-installed.json"
+' vcan-suite "$test_binary" "$bridge_binary" "$install_root" "$repo/target/reports"
 
 scripts/need cargo cargo-fuzz
 seconds=${FUZZ_SECONDS:-15}
@@ -43,6 +70,8 @@ import json, sys
 path = "target/reports/can-bridge.json"
 report = json.load(open(path))
 report["fuzz"] = json.loads(sys.argv[1])
+installed = "target/reports/can-bridge-installed.json"
+report["installed"] = json.load(open(installed))
 json.dump(report, open(path, "w"), indent=2)
 print(json.dumps(report, indent=2))
 PY
