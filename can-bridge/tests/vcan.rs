@@ -365,7 +365,7 @@ fn watchdog_stops_the_tracks_on_the_bus_after_the_timeout() {
 #[ignore = "needs vcan: scripts/vcan/run-with-vcan.sh"]
 fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() {
     let _bus = lock_bus();
-    let (path, config) = config_file("odrive", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 3000"), PYTHON_PEER_SAFETY[0]]);
+    let (path, config) = config_file("odrive", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 3000")]);
     let nodes = [config.right.node_id, config.left.node_id];
     let candump = Candump::start("odrive");
     let peer = Peer::start("odrive_peer.py", &["--iface".into(), iface(), "--nodes".into(), nodes[0].to_string(), nodes[1].to_string()]);
