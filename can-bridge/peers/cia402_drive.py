@@ -32,6 +32,8 @@ STATUSWORD = {
     "QUICK STOP ACTIVE": 0x0007,
     "FAULT": 0x0008,
 }
+# 0x6007 abort connection option codes.
+ABORT_CONNECTION_FAULT, ABORT_CONNECTION_DISABLE_VOLTAGE, ABORT_CONNECTION_QUICK_STOP = 1, 2, 3
 EMCY_HEARTBEAT_ERROR = 0x8130
 EMCY_OVER_CURRENT = 0x2310
 ENABLED_STATES = ("OPERATION ENABLED", "QUICK STOP ACTIVE")
@@ -88,9 +90,12 @@ class Drive:
         self.nmt_state = None
         self.network = network
         self.iface = iface
-        self.consumer_stop = None  # stops the thread watching the producer's heartbeat
+        self.consumer_bus = None  # the producer's heartbeats only (a kernel filter)
         self.producer = None  # node id whose heartbeat is consumed
-        self.last_heartbeat = None  # monotonic time of its last heartbeat; None: not monitoring
+        self.last_heartbeat = None  # kernel receive time of its last heartbeat; None: not monitoring
+        # Kernel time at which the heartbeat was judged lost: RPDOs received before it are stale
+        # (a drive's firmware would have applied them before it stopped, not after).
+        self.lost_at = 0.0
         self.report_now = False
 
     def boot(self):
@@ -106,42 +111,39 @@ class Drive:
             value = int.from_bytes(data, "little")
             producer, time_ms = (value >> 16) & 0x7F, value & 0xFFFF
             with self.lock:
-                if self.consumer_stop is not None:
-                    self.consumer_stop.set()
+                if self.consumer_bus is not None:
+                    self.consumer_bus.shutdown()
+                    self.consumer_bus = None
                 self.producer, self.consumer_time_s, self.last_heartbeat = producer, time_ms / 1000.0, None
                 if time_ms:
-                    self.consumer_stop = threading.Event()
-                    args = (producer, self.consumer_stop)
-                    threading.Thread(target=self.consume_heartbeat, args=args, daemon=True).start()
+                    # The heartbeats on a socket of their own, as a drive's firmware takes them
+                    # apart from process data: a backlog of PDOs cannot hide them.
+                    filters = [{"can_id": 0x700 + producer, "can_mask": 0x7FF}]
+                    self.consumer_bus = can.Bus(interface="socketcan", channel=self.iface, can_filters=filters)
             self.emit(event="heartbeat_consumer", node=self.node_id, producer=producer, time_ms=time_ms)
 
-    def consume_heartbeat(self, producer, stop):
-        """The producer's heartbeats on a socket of their own (a kernel filter), as a drive's
-        firmware takes them apart from process data: a backlog of PDOs cannot delay them."""
-        bus = can.Bus(interface="socketcan", channel=self.iface, can_filters=[{"can_id": 0x700 + producer, "can_mask": 0x7FF}])
-        while not stop.is_set():
-            message = bus.recv(0.05)
-            if message is not None:
-                with self.lock:
-                    # CiA 301: monitoring starts with the first heartbeat received. The kernel's
-                    # receive time (epoch seconds), not when python got round to the frame.
-                    self.last_heartbeat = message.timestamp
-        bus.shutdown()
-
     def watch_heartbeat(self):
-        """The consumer: a heartbeat silent for longer than its time triggers 0x6007's reaction."""
+        """The consumer: a heartbeat silent for longer than its time triggers 0x6007's reaction.
+        Every waiting heartbeat is read first and judged by the kernel's receive time, so a
+        python process that fell behind never sees a loss that did not happen."""
         with self.lock:
+            if self.consumer_bus is None:
+                return
+            while (message := self.consumer_bus.recv(0)) is not None:
+                # CiA 301: monitoring starts with the first heartbeat received.
+                self.last_heartbeat = message.timestamp
             if self.last_heartbeat is None or time.time() - self.last_heartbeat < self.consumer_time_s:
                 return
+            self.lost_at = self.last_heartbeat + self.consumer_time_s
             silent_s = time.time() - self.last_heartbeat
             self.last_heartbeat = None
             option = self.node.sdo["Abort connection option code"].raw
             old = self.state
-            if option == 1:
+            if option == ABORT_CONNECTION_FAULT:
                 self.state = "FAULT"
-            elif option == 2 and old in ENABLED_STATES:
+            elif option == ABORT_CONNECTION_DISABLE_VOLTAGE and old in ENABLED_STATES:
                 self.state = "SWITCH ON DISABLED"
-            elif option == 3 and old in ENABLED_STATES:
+            elif option == ABORT_CONNECTION_QUICK_STOP and old in ENABLED_STATES:
                 self.state = "QUICK STOP ACTIVE"
             self.target_velocity = 0
             self.report_now = True
@@ -164,6 +166,8 @@ class Drive:
         controlword = pdo_map["Controlword"].raw
         target_velocity = pdo_map["Target velocity"].raw
         with self.lock:
+            if pdo_map.timestamp <= self.lost_at:
+                return
             old = self.state
             self.state = next_state(self.state, controlword)
             if self.state == "OPERATION ENABLED" and self.node.sdo["Modes of operation"].raw in (3, 9):
@@ -242,6 +246,9 @@ def main():
             drive.report(periodic)
         stop.wait(args.watch_period_ms / 1000.0)
     network.disconnect()
+    for drive in drives:
+        if drive.consumer_bus is not None:
+            drive.consumer_bus.shutdown()
     emit(event="exit")
     return 0
 

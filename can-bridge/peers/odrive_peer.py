@@ -72,7 +72,9 @@ def main():
         that disarms by itself reports at once."""
         period = args.feedback_period_ms / 1000.0
         next_report = time.monotonic()
-        while not stop.wait(0.005):
+        # Without a watchdog there is nothing to check between reports (and python is slow in a VM).
+        tick = 0.005 if args.watchdog_timeout_ms > 0 else period
+        while not stop.wait(tick):
             with lock:
                 if fault.is_set():
                     fault.clear()

@@ -138,11 +138,6 @@ impl Bridge {
         self.clear_first_fault = [true; 2];
     }
 
-    /// The drive fault holding the tracks stopped, if any.
-    pub fn fault(&self) -> Option<(Side, u32)> {
-        self.fault
-    }
-
     /// The operator's request to clear the drives' faults; the tracks stay stopped until the
     /// next fresh command.
     pub fn clear_faults(&mut self, now: Instant, events: &mut Vec<Event>) -> Result<(), BusError> {

@@ -15,7 +15,7 @@
 
 use crate::config::{BusConfig, Side};
 use crate::frame::{DecodeError, Frames, RawFrame, require_standard};
-use crate::master::{DriveState, Feedback, Setpoint, StopReason, side_velocity};
+use crate::master::{DriveState, Feedback, Setpoint, StopReason};
 use policy_core::TrackCommand;
 
 pub const NMT_ID: u16 = 0x000;
@@ -366,7 +366,7 @@ impl Cia402Master {
                 Setpoint::Stop(StopReason::Idle) => (self.enabling_controlword(&node, state), 0),
                 Setpoint::Run(command) => {
                     let velocity = if state == Some(PowerState::OperationEnabled) {
-                        Self::drive_units(&self.bus, side, side_velocity(command, side))
+                        Self::drive_units(&self.bus, side, side.of(command))
                     } else {
                         0
                     };
@@ -641,7 +641,7 @@ impl Cia402Drives {
                 let _ = out.push(Message::Emergency { node_id, error_code, error_register: 0x01 }.encode());
             }
             if node.nmt_state == NMT_STATE_OPERATIONAL {
-                let velocity_actual = Cia402Master::drive_units(&self.bus, side, side_velocity(measured, side));
+                let velocity_actual = Cia402Master::drive_units(&self.bus, side, side.of(measured));
                 let _ = out.push(Message::Tpdo1 { node_id, statusword: node.power.statusword(), velocity_actual }.encode());
             }
             let _ = out.push(Message::Heartbeat { node_id, state: node.nmt_state }.encode());

@@ -3,6 +3,7 @@
 
 use core::f32::consts::TAU;
 use core::fmt;
+use policy_core::TrackCommand;
 use serde::{Deserialize, Serialize};
 
 /// Which track a drive moves. Numbered so arrays `[_; 2]` index by side.
@@ -26,6 +27,14 @@ impl Side {
             Side::Left => "left",
         }
     }
+
+    /// This side's sprocket velocity in a command.
+    pub const fn of(self, command: TrackCommand) -> f32 {
+        match self {
+            Side::Right => command.right_rad_s,
+            Side::Left => command.left_rad_s,
+        }
+    }
 }
 
 /// The wire protocol of the drives.
@@ -41,6 +50,8 @@ pub enum ProtocolKind {
 }
 
 impl ProtocolKind {
+    pub const ALL: [ProtocolKind; 3] = [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402];
+
     pub const fn name(self) -> &'static str {
         match self {
             ProtocolKind::Native => "native",

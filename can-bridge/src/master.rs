@@ -113,10 +113,3 @@ impl Master {
     }
 }
 
-/// The clamped command's velocity for one side.
-pub(crate) fn side_velocity(command: TrackCommand, side: Side) -> f32 {
-    match side {
-        Side::Right => command.right_rad_s,
-        Side::Left => command.left_rad_s,
-    }
-}

@@ -299,10 +299,7 @@ impl NativeDrives {
         let counter = self.feedback_counter;
         self.feedback_counter = counter.wrapping_add(1);
         Side::BOTH.map(|side| {
-            let velocity = match side {
-                Side::Right => measured.right_rad_s,
-                Side::Left => measured.left_rad_s,
-            };
+            let velocity = side.of(measured);
             let fault = self.faults[side.index()];
             let state = match fault {
                 Some(_) => NativeDriveState::Fault,

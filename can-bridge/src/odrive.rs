@@ -3,7 +3,7 @@
 
 use crate::config::{BusConfig, Side};
 use crate::frame::{DecodeError, Frames, RawFrame, require_standard};
-use crate::master::{DriveState, Feedback, Setpoint, StopReason, side_velocity};
+use crate::master::{DriveState, Feedback, Setpoint, StopReason};
 use policy_core::TrackCommand;
 
 pub const CMD_HEARTBEAT: u8 = 0x01;
@@ -201,7 +201,7 @@ impl OdriveMaster {
                 let _ = out.push(mode.encode());
                 let _ = out.push(Message::SetAxisState { node_id, state: AXIS_STATE_CLOSED_LOOP_CONTROL }.encode());
             }
-            let vel_rev_s = drive.motor_rev_s(side_velocity(command, side));
+            let vel_rev_s = drive.motor_rev_s(side.of(command));
             let _ = out.push(Message::SetInputVel { node_id, vel_rev_s, torque_ff_nm: 0.0 }.encode());
         }
     }
@@ -330,7 +330,7 @@ impl OdriveDrives {
                 }
             }
             let drive = self.bus.side(side);
-            let vel_rev_s = drive.motor_rev_s(side_velocity(measured, side));
+            let vel_rev_s = drive.motor_rev_s(side.of(measured));
             self.pos_rev[i] += vel_rev_s * dt_s;
             let heartbeat = Message::Heartbeat {
                 node_id: drive.node_id,

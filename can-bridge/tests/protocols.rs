@@ -1,6 +1,9 @@
 //! Bridge side and drive side of each protocol talking to each other in memory (no bus), frame
 //! round trips, and config validation.
 
+mod common;
+use common::is_fault_reset;
+
 use can_bridge::cia402::{self, PowerState};
 use can_bridge::config::{CIA402_RPM_UNITS_PER_REV_S, Config};
 use can_bridge::master::{DriveState, Feedback};
@@ -52,7 +55,7 @@ fn tolerance(protocol: ProtocolKind) -> f32 {
 
 #[test]
 fn every_protocol_carries_every_action_to_the_drives_and_stops() {
-    for protocol in [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402] {
+    for protocol in ProtocolKind::ALL {
         let bus = bus(protocol);
         let mut master = Master::new(&bus);
         let mut drives = Drives::new(&bus);
@@ -84,7 +87,6 @@ fn every_protocol_carries_every_action_to_the_drives_and_stops() {
     }
 }
 
-const PROTOCOLS: [ProtocolKind; 3] = [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402];
 const STEP_MS: u64 = 10;
 
 /// Master and drives brought up and following `command`; returns the clock [ms].
@@ -106,7 +108,7 @@ fn running(bus: &BusConfig, command: TrackCommand) -> (Master, Drives, u64) {
 
 #[test]
 fn every_drive_stops_by_itself_within_its_timeout_when_the_bridge_goes_silent() {
-    for protocol in PROTOCOLS {
+    for protocol in ProtocolKind::ALL {
         let bus = bus(protocol);
         let command = TrackCommand::new(1.0, -1.0);
         let (_, mut drives, _) = running(&bus, command);
@@ -194,7 +196,7 @@ fn cia402_drive_refusing_the_heartbeat_consumer_is_a_fault_and_never_enabled() {
 
 #[test]
 fn a_drive_fault_stops_both_sides_and_only_the_operator_clears_it() {
-    for protocol in PROTOCOLS {
+    for protocol in ProtocolKind::ALL {
         let bus = bus(protocol);
         let command = TrackCommand::new(1.0, 1.0);
         let (mut master, mut drives, mut now_ms) = running(&bus, command);
@@ -231,16 +233,6 @@ fn a_drive_fault_stops_both_sides_and_only_the_operator_clears_it() {
             now_ms += STEP_MS;
         }
         assert_close(drives.setpoint(), command, tolerance(protocol));
-    }
-}
-
-fn is_fault_reset(protocol: ProtocolKind, frame: &RawFrame) -> bool {
-    match protocol {
-        ProtocolKind::Native => matches!(native::Message::decode(frame), Ok(native::Message::Command { mode: native::CommandMode::ClearFaults, .. })),
-        ProtocolKind::Odrive => matches!(odrive::Message::decode(frame), Ok(odrive::Message::ClearErrors { .. })),
-        ProtocolKind::Cia402 => {
-            matches!(cia402::Message::decode(frame), Ok(cia402::Message::Rpdo1 { controlword, .. }) if controlword & cia402::CONTROLWORD_FAULT_RESET != 0)
-        }
     }
 }
 

@@ -4,6 +4,9 @@
 //! `scripts/vcan/run-with-vcan.sh <this test binary> --include-ignored --test-threads=1`
 //! (scripts/ci/40-can.sh does). Figures go to target/reports/can-bridge.json.
 
+mod common;
+use common::is_fault_reset;
+
 use can_bridge::bridge::{Bridge, Event, Input, run, spawn_bus_reader};
 use can_bridge::bus::{CanBus, Received};
 use can_bridge::cia402::Cia402Master;
@@ -25,15 +28,19 @@ const PEER_START_TIMEOUT: Duration = Duration::from_secs(240);
 /// Sent until candump shows it is capturing; no protocol here uses it.
 const CANDUMP_MARKER_ID: u16 = 0x7AB;
 static BUS_LOCK: Mutex<()> = Mutex::new(());
-/// The drive-side stop timing of the tests with python drives: python under QEMU's emulation
-/// handles a frame tens of milliseconds late and falls behind 200 PDOs a second, so the tests
-/// command every 50 ms, with 200 ms heartbeats and a 400 ms drive timeout: the same ratio of 2
-/// heartbeats as the defaults (a real drive's firmware reacts within a millisecond).
-const PYTHON_PEER_SAFETY: [(&str, &str); 3] = [
+/// The timing of the tests with python drives: python under QEMU's emulation handles a frame
+/// tens of milliseconds late and falls behind 200 PDOs a second, so the tests command every
+/// 50 ms, with 200 ms heartbeats and a 400 ms drive timeout: the same ratio of 2 heartbeats as
+/// the defaults (a real drive's firmware reacts within a millisecond). A python drive's own
+/// heartbeat may come late too: the bridge waits 2 s before it calls it lost.
+const PYTHON_PEER_SAFETY: [(&str, &str); 4] = [
     ("command_period_ms = 10", "command_period_ms = 50"),
     ("bridge_heartbeat_ms = 100", "bridge_heartbeat_ms = 200"),
     ("drive_timeout_ms = 250", "drive_timeout_ms = 400"),
+    ("heartbeat_timeout_ms = 500", "heartbeat_timeout_ms = 2000"),
 ];
+/// How long a python drive may take to show what the bridge sent (it falls behind under emulation).
+const PEER_REACTION_TIMEOUT: Duration = Duration::from_secs(20);
 
 fn iface() -> String {
     std::env::var("CAN_BRIDGE_TEST_IFACE").unwrap_or_else(|_| "vcan0".to_string())
@@ -62,6 +69,22 @@ fn config_file(protocol: &str, replacements: &[(&str, &str)]) -> (PathBuf, Confi
     std::fs::write(&path, text).unwrap();
     let config = Config::load(&path).unwrap();
     (path, config)
+}
+
+/// An example config for python drives: the replacements and [`PYTHON_PEER_SAFETY`].
+fn python_peer_config(protocol: &str, replacements: &[(&str, &str)]) -> (PathBuf, Config) {
+    config_file(protocol, &[replacements, &PYTHON_PEER_SAFETY].concat())
+}
+
+/// The drives' node ids, right then left.
+fn node_ids(config: &Config) -> [u8; 2] {
+    [config.right.node_id, config.left.node_id]
+}
+
+/// `--iface` and `--nodes` (right, left) for a python drive peer.
+fn peer_args(config: &Config) -> Vec<String> {
+    let [right, left] = node_ids(config);
+    vec!["--iface".into(), iface(), "--nodes".into(), right.to_string(), left.to_string()]
 }
 
 fn signal(child: &Child, signal: i32) {
@@ -213,6 +236,8 @@ impl Peer {
         let mut child = Command::new("python3")
             .arg(format!("{CRATE_DIR}/peers/{script}"))
             .args(args)
+            // The test ends it; its own time limit only guards against a test that forgets to.
+            .args(["--seconds", "900"])
             .stdout(Stdio::piped())
             .spawn()
             .expect("python3 is needed");
@@ -237,6 +262,35 @@ impl Peer {
 
     fn events(&self) -> Vec<Value> {
         self.lines.lock().unwrap().clone()
+    }
+
+    /// Waits until an event from index `since` on, for each of `nodes`, satisfies `seen`.
+    fn wait_for_each_node(&self, what: &str, since: usize, nodes: &[u8], seen: impl Fn(&Value) -> bool) {
+        self.wait_until(what, |events| {
+            let recent = &events[since.min(events.len())..];
+            nodes.iter().all(|&node| recent.iter().any(|e| e["node"] == node && seen(e)))
+        });
+    }
+
+    /// Waits until each node's latest `event` (the peers report a value when it changes)
+    /// satisfies `want`.
+    fn wait_until_each_node_reports(&self, what: &str, nodes: &[u8], event: &str, want: impl Fn(&Value) -> bool) {
+        self.wait_until(what, |events| {
+            nodes.iter().all(|&node| events.iter().rev().find(|e| e["node"] == node && e["event"] == event).is_some_and(&want))
+        });
+    }
+
+    fn wait_until(&self, what: &str, done: impl Fn(&[Value]) -> bool) {
+        let deadline = Instant::now() + PEER_REACTION_TIMEOUT;
+        loop {
+            let events = self.events();
+            if done(&events) {
+                return;
+            }
+            let recent = &events[events.len().saturating_sub(20)..];
+            assert!(Instant::now() < deadline, "timed out waiting for {what}; the peer's last events: {recent:?}");
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     fn stop(mut self) -> Vec<Value> {
@@ -365,28 +419,26 @@ fn watchdog_stops_the_tracks_on_the_bus_after_the_timeout() {
 #[ignore = "needs vcan: scripts/vcan/run-with-vcan.sh"]
 fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() {
     let _bus = lock_bus();
-    let (path, config) = config_file("odrive", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 3000")]);
-    let nodes = [config.right.node_id, config.left.node_id];
+    let (path, config) = python_peer_config("odrive", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 3000")]);
+    let nodes = node_ids(&config);
     let candump = Candump::start("odrive");
-    let peer = Peer::start("odrive_peer.py", &["--iface".into(), iface(), "--nodes".into(), nodes[0].to_string(), nodes[1].to_string()]);
+    let peer = Peer::start("odrive_peer.py", &peer_args(&config));
     let mut bridge = BridgeProcess::start(&path, &[]);
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while !bridge.stderr().contains("left drive state: Enabled") || !bridge.stderr().contains("right drive state: Enabled") {
-        assert!(Instant::now() < deadline, "drives not reported enabled: {}", bridge.stderr());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for("drives reported enabled", PEER_REACTION_TIMEOUT, || {
+        bridge.stderr().contains("left drive state: Enabled") && bridge.stderr().contains("right drive state: Enabled")
+    });
     let commands = [ACTION_TABLE[0], ACTION_TABLE[3], TrackCommand::new(4.0, -4.0)];
-    for line in ["0", "3", "10 -10"] {
+    for (line, command) in ["0", "3", "10 -10"].into_iter().zip(commands) {
         bridge.send(line);
-        std::thread::sleep(Duration::from_millis(150));
+        peer.wait_until_each_node_reports(&format!("both axes following {line}"), &nodes, "input_vel", |e| {
+            let side = if e["node"] == nodes[0] { Side::Right } else { Side::Left };
+            let want = f64::from(config.bus().side(side).motor_rev_s(side.of(command)));
+            e["state"] == odrive::AXIS_STATE_CLOSED_LOOP_CONTROL && e["value"].as_f64().is_some_and(|v| near(v, want, 1e-4))
+        });
     }
     let events = peer.stop();
     // Heartbeats stop with the peer: the bridge must say so.
-    let deadline = Instant::now() + Duration::from_secs(5);
-    while !bridge.stderr().contains("heartbeat lost: right drive (node 3)") {
-        assert!(Instant::now() < deadline, "heartbeat loss not reported: {}", bridge.stderr());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for("the heartbeat loss report", PEER_REACTION_TIMEOUT, || bridge.stderr().contains("heartbeat lost: right drive (node 3)"));
     let (status, stderr, stats) = bridge.stop(libc::SIGTERM);
     let (_, frames) = candump.stop();
     assert!(status.success(), "{stderr}");
@@ -400,7 +452,7 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
         let velocities: Vec<f64> = of_node("input_vel").filter(|e| e["state"] == 8).map(|e| e["value"].as_f64().unwrap()).collect();
         let side = if node == nodes[0] { Side::Right } else { Side::Left };
         for command in commands {
-            let sprocket = if side == Side::Right { command.right_rad_s } else { command.left_rad_s };
+            let sprocket = side.of(command);
             let want = f64::from(config.bus().side(side).motor_rev_s(sprocket));
             assert!(velocities.iter().any(|v| near(*v, want, 1e-4)), "node {node}: {want} rev/s not in {velocities:?}");
         }
@@ -423,27 +475,26 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
 #[ignore = "needs vcan: scripts/vcan/run-with-vcan.sh"]
 fn canopen_cia402_drive_is_started_enabled_follows_and_quick_stops() {
     let _bus = lock_bus();
-    let [period, heartbeat, timeout] = PYTHON_PEER_SAFETY;
-    let (path, config) = config_file("cia402", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 400"), period, heartbeat, timeout]);
+    let (path, config) = python_peer_config("cia402", &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 1000")]);
     let bus = config.bus();
-    let nodes = [config.right.node_id, config.left.node_id];
-    let peer = Peer::start("cia402_drive.py", &["--iface".into(), iface(), "--nodes".into(), nodes[0].to_string(), nodes[1].to_string()]);
+    let nodes = node_ids(&config);
+    let peer = Peer::start("cia402_drive.py", &peer_args(&config));
     let mut bridge = BridgeProcess::start(&path, &[]);
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while peer.events().iter().filter(|e| e["event"] == "controlword" && e["state"] == "OPERATION ENABLED").count() < 2 {
-        assert!(Instant::now() < deadline, "drives not enabled: {:?}\n{}", peer.events(), bridge.stderr());
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    let enabled = |e: &Value| e["event"] == "controlword" && e["state"] == "OPERATION ENABLED";
+    peer.wait_for_each_node("both drives enabled", 0, &nodes, enabled);
     let commands = [TrackCommand::new(1.0, 1.0), TrackCommand::new(2.0, -1.0)];
-    bridge.send("1 1");
-    std::thread::sleep(Duration::from_millis(200));
-    bridge.send("2 -1");
-    // Then silence: the watchdog quick-stops both drives.
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while peer.events().iter().filter(|e| e["event"] == "controlword" && e["state"] == "QUICK STOP ACTIVE").count() < 2 {
-        assert!(Instant::now() < deadline, "no quick stop: {:?}", peer.events());
-        std::thread::sleep(Duration::from_millis(50));
+    for (line, command) in ["1 1", "2 -1"].into_iter().zip(commands) {
+        bridge.send(line);
+        peer.wait_until_each_node_reports(&format!("both drives following {line}"), &nodes, "velocity", |e| {
+            let side = if e["node"] == nodes[0] { Side::Right } else { Side::Left };
+            let want = i64::from(Cia402Master::drive_units(&bus, side, side.of(command)));
+            e["state"] == "OPERATION ENABLED" && e["value"] == want
+        });
     }
+    // Then silence: the bridge's watchdog quick-stops both drives.
+    wait_for("the bridge's watchdog", PEER_REACTION_TIMEOUT, || bridge.stderr().contains("watchdog: no fresh command"));
+    let quick_stopped = |e: &Value| e["event"] == "controlword" && e["state"] == "QUICK STOP ACTIVE";
+    peer.wait_for_each_node("both drives quick-stopped", 0, &nodes, quick_stopped);
     let (status, stderr, stats) = bridge.stop(libc::SIGINT);
     let events = peer.stop();
     assert!(status.success(), "{stderr}");
@@ -465,7 +516,7 @@ fn canopen_cia402_drive_is_started_enabled_follows_and_quick_stops() {
             .map(|e| e["value"].as_i64().unwrap())
             .collect();
         for command in commands {
-            let sprocket = if side == Side::Right { command.right_rad_s } else { command.left_rad_s };
+            let sprocket = side.of(command);
             let want = i64::from(Cia402Master::drive_units(&bus, side, sprocket));
             assert!(velocities.contains(&want), "node {node}: {want} not in {velocities:?}");
         }
@@ -568,7 +619,7 @@ fn garbage_frames_are_counted_and_ignored_while_commands_flow() {
 fn library_bridge_drives_simulated_drives_for_every_protocol() {
     let _bus = lock_bus();
     let mut figures = serde_json::Map::new();
-    for protocol in [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402] {
+    for protocol in ProtocolKind::ALL {
         let (_, config) = config_file(protocol.name(), &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 5000")]);
         let bus = config.bus();
         let stop = Arc::new(AtomicBool::new(false));
@@ -732,33 +783,50 @@ enum DrivePeer {
     Simulated(SimulatedDrives),
 }
 
+/// A python drive's report that it follows a non-zero command.
+fn python_drive_moving(protocol: ProtocolKind, e: &Value) -> bool {
+    match protocol {
+        ProtocolKind::Odrive => e["event"] == "input_vel" && e["state"] == odrive::AXIS_STATE_CLOSED_LOOP_CONTROL && e["value"] != 0.0,
+        _ => e["event"] == "velocity" && e["state"] == "OPERATION ENABLED" && e["value"] != 0,
+    }
+}
+
+/// A python drive's report that it stopped because the bridge went silent.
+fn python_drive_stopped_by_itself(protocol: ProtocolKind, e: &Value) -> bool {
+    match protocol {
+        ProtocolKind::Odrive => e["event"] == "watchdog_expired",
+        _ => e["event"] == "heartbeat_lost",
+    }
+}
+
 impl DrivePeer {
     fn start(protocol: ProtocolKind, config: &Config) -> DrivePeer {
-        let nodes = vec!["--iface".into(), iface(), "--nodes".into(), config.right.node_id.to_string(), config.left.node_id.to_string()];
         match protocol {
             ProtocolKind::Native => DrivePeer::Simulated(SimulatedDrives::start(config)),
             ProtocolKind::Odrive => {
                 let watchdog = ["--watchdog-timeout-ms".to_string(), config.drive_timeout_ms.to_string()];
-                DrivePeer::Python(Peer::start("odrive_peer.py", &[nodes, watchdog.to_vec()].concat()))
+                DrivePeer::Python(Peer::start("odrive_peer.py", &[peer_args(config), watchdog.to_vec()].concat()))
             }
-            ProtocolKind::Cia402 => DrivePeer::Python(Peer::start("cia402_drive.py", &nodes)),
+            ProtocolKind::Cia402 => DrivePeer::Python(Peer::start("cia402_drive.py", &peer_args(config))),
         }
     }
 
-    /// Both drives follow a non-zero command.
-    fn following(&self, protocol: ProtocolKind) -> bool {
+    /// Waits until both drives follow a non-zero command.
+    fn wait_following(&self, protocol: ProtocolKind, config: &Config) {
+        let what = format!("{protocol:?} drives to follow");
         match self {
-            DrivePeer::Simulated(drives) => drives.following(),
+            DrivePeer::Simulated(drives) => wait_for(&what, PEER_REACTION_TIMEOUT, || drives.following()),
+            DrivePeer::Python(peer) => peer.wait_for_each_node(&what, 0, &node_ids(config), |e| python_drive_moving(protocol, e)),
+        }
+    }
+
+    /// Waits until both drives stopped by themselves.
+    fn wait_stopped_by_themselves(&self, protocol: ProtocolKind, config: &Config) {
+        let what = format!("{protocol:?} drives to stop by themselves");
+        match self {
+            DrivePeer::Simulated(drives) => wait_for(&what, PEER_REACTION_TIMEOUT, || !drives.following()),
             DrivePeer::Python(peer) => {
-                let events = peer.events();
-                let moving = |e: &&Value| match protocol {
-                    ProtocolKind::Odrive => e["event"] == "input_vel" && e["state"] == 8 && e["value"] != 0.0,
-                    _ => e["event"] == "velocity" && e["state"] == "OPERATION ENABLED" && e["value"] != 0,
-                };
-                let mut nodes: Vec<&Value> = events.iter().filter(moving).map(|e| &e["node"]).collect();
-                nodes.sort_by_key(|n| n.as_u64());
-                nodes.dedup();
-                nodes.len() == 2
+                peer.wait_for_each_node(&what, 0, &node_ids(config), |e| python_drive_stopped_by_itself(protocol, e))
             }
         }
     }
@@ -782,7 +850,6 @@ fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
     }
 }
 
-const PROTOCOLS: [ProtocolKind; 3] = [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402];
 
 /// On each protocol, with one independent drive peer (python starts slowly in the VM):
 /// 1. kill -9 of the bridge while both tracks run: no stop frame ever comes, and each drive stops
@@ -795,19 +862,19 @@ const PROTOCOLS: [ProtocolKind; 3] = [ProtocolKind::Native, ProtocolKind::Odrive
 fn drives_stop_when_the_bridge_dies_and_a_fault_waits_for_the_operator() {
     let _bus = lock_bus();
     let (mut stop_figures, mut fault_figures) = (serde_json::Map::new(), serde_json::Map::new());
-    for protocol in PROTOCOLS {
-        let [period, heartbeat, timeout] = PYTHON_PEER_SAFETY;
-        let replacements = [("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 60000"), period, heartbeat, timeout];
-        let (path, config) = config_file(protocol.name(), &replacements);
+    for protocol in ProtocolKind::ALL {
+        let (path, config) = python_peer_config(protocol.name(), &[("watchdog_timeout_ms = 100", "watchdog_timeout_ms = 60000")]);
         let candump = Candump::start(&format!("dies-{}", protocol.name()));
         let drives = DrivePeer::start(protocol, &config);
         let mut bridge = BridgeProcess::start(&path, &[]);
         bridge.send("1.5 1.5");
-        wait_for(&format!("{protocol:?} drives to follow"), Duration::from_secs(20), || drives.following(protocol));
+        drives.wait_following(protocol, &config);
         std::thread::sleep(Duration::from_millis(300));
         signal(&bridge.child, libc::SIGKILL);
         wait_with_timeout(&mut bridge.child, Duration::from_secs(10));
-        std::thread::sleep(Duration::from_millis(1000));
+        drives.wait_stopped_by_themselves(protocol, &config);
+        // The stop reports reach candump.
+        std::thread::sleep(Duration::from_millis(300));
         let marker = CanBus::open(&iface()).unwrap();
         marker.send(&RawFrame::standard(CANDUMP_MARKER_ID, &[1])).unwrap();
         if let DrivePeer::Python(peer) = &drives {
@@ -858,43 +925,35 @@ fn stop_after_bridge_death(protocol: ProtocolKind, config: &Config, frames: &[(f
 /// Phase 2 on a python peer whose drives stopped by themselves: a new bridge, a fault, the clear.
 fn fault_waits_for_the_operator(protocol: ProtocolKind, config: &Config, path: &Path, peer: &Peer, marker: &CanBus) -> Value {
     let mut bridge = BridgeProcess::start(path, &["--clear-faults"]);
-    let following_since = |from: usize| {
-        let events = peer.events();
-        let mut nodes: Vec<i64> = events[from.min(events.len())..]
-            .iter()
-            .filter(|e| match protocol {
-                ProtocolKind::Odrive => e["event"] == "input_vel" && e["state"] == 8 && e["value"] != 0.0,
-                _ => e["event"] == "velocity" && e["state"] == "OPERATION ENABLED" && e["value"] != 0,
-            })
-            .filter_map(|e| e["node"].as_i64())
-            .collect();
-        nodes.sort();
-        nodes.dedup();
-        nodes.len() == 2
-    };
+    let nodes = node_ids(config);
     let restarted_at = peer.events().len();
-    std::thread::sleep(Duration::from_millis(500));
+    // --clear-faults acts on faults reported before the first command: wait until it has.
+    wait_for("the restarted bridge to enable both drives", PEER_REACTION_TIMEOUT, || {
+        let stderr = bridge.stderr();
+        Side::BOTH.iter().all(|side| stderr.contains(&format!("{} drive state: Enabled", side.name())))
+    });
     bridge.send("1.5 1.5");
-    wait_for(&format!("{protocol:?} drives to follow a restarted bridge"), Duration::from_secs(20), || following_since(restarted_at));
+    let moving = |e: &Value| python_drive_moving(protocol, e);
+    peer.wait_for_each_node(&format!("{protocol:?} drives to follow a restarted bridge"), restarted_at, &nodes, moving);
     signal(&peer.child, libc::SIGUSR1);
-    wait_for("the fault report", Duration::from_secs(10), || bridge.stderr().contains("right drive fault"));
+    wait_for("the fault report", PEER_REACTION_TIMEOUT, || bridge.stderr().contains("right drive fault"));
+    let other = config.left.node_id;
+    let other_stopped = |e: &Value| match protocol {
+        ProtocolKind::Odrive => e["event"] == "estop",
+        _ => e["event"] == "controlword" && e["state"] == "QUICK STOP ACTIVE",
+    };
+    peer.wait_for_each_node(&format!("{protocol:?}: the healthy drive stopped"), restarted_at, &[other], other_stopped);
     // Commands while faulted change nothing; the fault holds for as long as nobody clears it.
     for _ in 0..3 {
         bridge.send("1.5 1.5");
         std::thread::sleep(Duration::from_millis(300));
     }
-    let other = i64::from(config.left.node_id);
-    let other_stopped = |e: &Value| match protocol {
-        ProtocolKind::Odrive => e["event"] == "estop" && e["node"] == other,
-        _ => e["event"] == "controlword" && e["node"] == other && e["state"] == "QUICK STOP ACTIVE",
-    };
-    assert!(peer.events()[restarted_at..].iter().any(other_stopped), "{protocol:?}: the healthy drive was not stopped: {:?}", peer.events());
     marker.send(&RawFrame::standard(CANDUMP_MARKER_ID, &[2])).unwrap();
     let cleared_at = peer.events().len();
     bridge.send("clear-faults");
     std::thread::sleep(Duration::from_millis(300));
     bridge.send("1 1");
-    wait_for(&format!("{protocol:?} drives to follow after the clear"), Duration::from_secs(20), || following_since(cleared_at));
+    peer.wait_for_each_node(&format!("{protocol:?} drives to follow after the clear"), cleared_at, &nodes, moving);
     let (status, stderr, stats) = bridge.stop(libc::SIGTERM);
     assert!(status.success(), "{stderr}");
     assert!(stderr.contains("faults cleared on the operator's request"), "{stderr}");
@@ -914,9 +973,3 @@ fn faulted(protocol: ProtocolKind, frame: &RawFrame) -> bool {
     }
 }
 
-fn is_fault_reset(protocol: ProtocolKind, frame: &RawFrame) -> bool {
-    match protocol {
-        ProtocolKind::Odrive => matches!(odrive::Message::decode(frame), Ok(odrive::Message::ClearErrors { .. })),
-        _ => matches!(cia402::Message::decode(frame), Ok(cia402::Message::Rpdo1 { controlword, .. }) if controlword & cia402::CONTROLWORD_FAULT_RESET != 0),
-    }
-}

@@ -11,7 +11,7 @@ for module in $(cat /modules/order); do
 done
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set up vcan0
-mount -t 9p -o trans=virtio,version=9p2000.L,ro,msize=262144 host /host
+mount -t 9p -o trans=virtio,version=9p2000.L,ro,msize=262144,cache=loose host /host
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
 mount -t devtmpfs dev /host/dev

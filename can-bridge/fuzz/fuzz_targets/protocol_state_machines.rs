@@ -36,7 +36,7 @@ fn commanded_velocity(frame: &RawFrame, protocol: ProtocolKind) -> Option<f32> {
 }
 
 fuzz_target!(|data: &[u8]| {
-    for protocol in [ProtocolKind::Native, ProtocolKind::Odrive, ProtocolKind::Cia402] {
+    for protocol in ProtocolKind::ALL {
         let bus = bus(protocol);
         let mut master = Master::new(&bus);
         let mut drives = Drives::new(&bus);
