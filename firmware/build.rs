@@ -11,7 +11,6 @@ use policy_core::{Network, Precision};
 /// `Network::attach_widened`)
 const BOARDS: [(&str, &str, bool, bool); 2] =
     [("stm32f405", "thumbv7em-none-eabihf", true, true), ("nrf51822", "thumbv6m-none-eabi", false, false)];
-const PRECISION_ENV: &str = "CRAWLER_PRECISION";
 
 fn fail(message: impl std::fmt::Display) -> ! {
     eprintln!("error: {message}");
@@ -24,7 +23,8 @@ fn main() {
     let repo_root = manifest.join("..");
     let target = std::env::var("TARGET").unwrap_or_default();
 
-    let enabled: Vec<_> = BOARDS.iter().filter(|(b, _, _, _)| std::env::var_os(format!("CARGO_FEATURE_{}", b.to_uppercase())).is_some()).collect();
+    let feature = |name: &str| std::env::var_os(format!("CARGO_FEATURE_{}", name.to_uppercase())).is_some();
+    let enabled: Vec<_> = BOARDS.iter().filter(|(b, _, _, _)| feature(b)).collect();
     let &&(board, board_target, f32_fits, has_smlad) = match enabled.as_slice() {
         [one] => one,
         _ => fail("enable exactly one board feature: --features stm32f405 or --features nrf51822"),
@@ -32,16 +32,15 @@ fn main() {
     if target != board_target {
         fail(format!("board {board} is built for {board_target}, not {target}"));
     }
-    println!("cargo:rerun-if-env-changed={PRECISION_ENV}");
-    let precision = match std::env::var(PRECISION_ENV).as_deref() {
-        Ok("int8") | Err(_) => Precision::Int8,
-        Ok("f32") => Precision::F32,
-        Ok(other) => fail(format!("{PRECISION_ENV}={other}: expected f32 or int8")),
+    let precision = match (feature("int8"), feature("f32")) {
+        (true, false) => Precision::Int8,
+        (false, true) => Precision::F32,
+        _ => fail("enable exactly one precision feature: --features int8 or --features f32"),
     };
     if precision == Precision::F32 && !f32_fits {
         fail(format!(
             "{board}: the f32 network does not fit: 66,944 f32 weights are 267,776 bytes (plus biases, \
-             normalisation and code) and the nRF51822 has 262,144 bytes of flash; build it with {PRECISION_ENV}=int8 \
+             normalisation and code) and the nRF51822 has 262,144 bytes of flash; build it with --features int8 \
              (66,944 one-byte weights)"
         ));
     }

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Builds firmware images: `./build.sh <board> <precision>` or `./build.sh all`.
 #   boards: stm32f405 (f32, int8), nrf51822 (int8 only)
-# Images build in target/build/<precision>/; each image's `selftest` and `link` ELFs are copied
-# to target/images/<board>-<precision>/.
+# Images build in target/build/ (board and precision are cargo features, so every image keeps its
+# own artifacts there); each image's `selftest` and `link` ELFs are copied to
+# target/images/<board>-<precision>/.
 # The toolchain route (rustup target, else Debian rustc-web building core) is scripts/thumb-cargo's.
 # Weights: $CRAWLER_WEIGHTS, else host-trainer/policies/default[-int8].postcard, else a generated
 # test network; golden: $CRAWLER_GOLDEN, else synthetic. The build prints which it used.
@@ -22,12 +23,8 @@ build_one() {
     local board=$1 precision=$2 target
     target=$(target_of "$board")
     local images="$here/target/images/$board-$precision"
-    # One cargo target folder per precision: cargo keys artifacts by target and features, not by
-    # the CRAWLER_PRECISION the build script reads, so switching precision in one folder can
-    # leave the other precision's binary in place. (Boards differ in target: they can share.)
-    local build="$here/target/build/$precision"
-    CRAWLER_PRECISION=$precision "$here/../scripts/thumb-cargo" "$target" build --release --features "$board" --bins \
-        --target-dir "$build"
+    local build="$here/target/build"
+    "$here/../scripts/thumb-cargo" "$target" build --release --features "$board,$precision" --bins --target-dir "$build"
     mkdir -p "$images"
     cp "$build/$target/release/selftest" "$build/$target/release/link" "$images/"
     echo "built $images/{selftest,link}"
