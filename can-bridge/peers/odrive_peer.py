@@ -105,7 +105,8 @@ def main():
         with lock:
             axis = axes[node]
             if cmd in (ESTOP, SET_AXIS_STATE, SET_CONTROLLER_MODE, SET_INPUT_VEL, CLEAR_ERRORS):
-                axis["fed"] = message.timestamp
+                # A backlog is read late: an old frame must not take the feed time back.
+                axis["fed"] = max(axis["fed"], message.timestamp)
             if cmd == ESTOP:
                 disarm(node, axis, ESTOP_REQUESTED, "estop")
             elif cmd == CLEAR_ERRORS:
