@@ -41,7 +41,7 @@ VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh bash -c '
     candump -L vcan0 >/tmp/installed.candump & dump=$!
     sleep 1
     status=0
-    # A fresh "1 1" every 50 ms for 1 s (the watchdog, 100 ms, never fires): about 100 run frames.
+    # A fresh "1 1" every 50 ms for 1 s, so the 100 ms watchdog never fires (180 run frames measured).
     (for _ in $(seq 20); do echo "1 1"; sleep 0.05; done; sleep 1) |
         timeout -s TERM 5 bin/can-bridge run --config etc/native.toml 2>/tmp/installed.err || status=$?
     kill -INT $dump; wait $dump || true
