@@ -4,7 +4,7 @@
 # Images build in target/build/ (board and precision are cargo features, so every image keeps its
 # own artifacts there); each image's `selftest` and `link` ELFs are copied to
 # target/images/<board>-<precision>/.
-# The toolchain route (rustup target, else Debian rustc-web building core) is scripts/thumb-cargo's.
+# The toolchain route (rustup target, else Debian rustc-web building core) is scripts/cross-cargo's.
 # Weights: $CRAWLER_WEIGHTS, else host-trainer/policies/default[-int8].postcard, else a generated
 # test network; golden: $CRAWLER_GOLDEN, else synthetic. The build prints which it used.
 set -euo pipefail
@@ -24,7 +24,7 @@ build_one() {
     target=$(target_of "$board")
     local images="$here/target/images/$board-$precision"
     local build="$here/target/build"
-    "$here/../scripts/thumb-cargo" "$target" build --release --features "$board,$precision" --bins --target-dir "$build"
+    "$here/../scripts/cross-cargo" "$target" build --release --features "$board,$precision" --bins --target-dir "$build"
     mkdir -p "$images"
     cp "$build/$target/release/selftest" "$build/$target/release/link" "$images/"
     echo "built $images/{selftest,link}"

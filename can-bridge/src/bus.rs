@@ -126,10 +126,6 @@ impl CanBus {
         &self.interface
     }
 
-    pub fn set_retry_policy(&mut self, retry: RetryPolicy) {
-        self.retry = retry;
-    }
-
     /// Sends one frame; `on_retry` is told about each transient failure before its backoff.
     pub fn send_with(&self, frame: &RawFrame, on_retry: impl FnMut(&io::Error)) -> Result<(), BusError> {
         let can_frame = CanFrame::new(frame.id(), frame.data())

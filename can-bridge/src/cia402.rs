@@ -299,13 +299,12 @@ struct NodeState {
 pub struct Cia402Master {
     bus: BusConfig,
     nodes: [NodeState; 2],
-    config_writes: [ConfigWrite; 3],
     heartbeat_sent_ms: Option<u64>,
 }
 
 impl Cia402Master {
     pub fn new(bus: &BusConfig) -> Self {
-        Cia402Master { bus: *bus, nodes: [NodeState::default(); 2], config_writes: config_writes(bus), heartbeat_sent_ms: None }
+        Cia402Master { bus: *bus, nodes: [NodeState::default(); 2], heartbeat_sent_ms: None }
     }
 
     pub fn clear_faults(&mut self) {
@@ -318,7 +317,7 @@ impl Cia402Master {
             None | Some(PowerState::NotReadyToSwitchOn | PowerState::SwitchOnDisabled) => CONTROLWORD_SHUTDOWN,
             Some(PowerState::ReadyToSwitchOn) => CONTROLWORD_SWITCH_ON,
             // Never enabled before its heartbeat consumer is armed.
-            Some(PowerState::SwitchedOn) if node.configured < self.config_writes.len() => CONTROLWORD_SWITCH_ON,
+            Some(PowerState::SwitchedOn) if node.configured < config_writes(&self.bus).len() => CONTROLWORD_SWITCH_ON,
             Some(PowerState::SwitchedOn | PowerState::OperationEnabled) => CONTROLWORD_ENABLE_OPERATION,
             Some(PowerState::QuickStopActive | PowerState::FaultReactionActive) => CONTROLWORD_DISABLE_VOLTAGE,
             // Fault reset acts on a rising edge of bit 7, and only when the operator asked.
@@ -353,7 +352,7 @@ impl Cia402Master {
                 self.nodes[side.index()].nmt_start_sent_ms = Some(now_ms);
                 let _ = out.push(Message::Nmt { command: NMT_START, node_id }.encode());
             }
-            if let Some(write) = self.config_writes.get(node.configured)
+            if let Some(write) = config_writes(&self.bus).get(node.configured)
                 && due(node.config_request_sent_ms, now_ms)
             {
                 self.nodes[side.index()].config_request_sent_ms = Some(now_ms);
@@ -416,7 +415,7 @@ impl Cia402Master {
                 Feedback { side, state, sprocket_rad_s }
             }
             Message::SdoResponse { command, index, subindex, data, .. }
-                if self.config_writes.get(node.configured).is_some_and(|w| (w.index, w.subindex) == (index, subindex)) =>
+                if config_writes(&self.bus).get(node.configured).is_some_and(|w| (w.index, w.subindex) == (index, subindex)) =>
             {
                 if command == SDO_DOWNLOAD_ACK {
                     node.configured += 1;

@@ -281,16 +281,12 @@ impl Peer {
     }
 
     fn wait_until(&self, what: &str, done: impl Fn(&[Value]) -> bool) {
-        let deadline = Instant::now() + PEER_REACTION_TIMEOUT;
-        loop {
-            let events = self.events();
-            if done(&events) {
-                return;
-            }
-            let recent = &events[events.len().saturating_sub(20)..];
-            assert!(Instant::now() < deadline, "timed out waiting for {what}; the peer's last events: {recent:?}");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        wait_for(what, || if done(&self.events()) { Ok(()) } else { Err(self.last_events()) });
+    }
+
+    fn last_events(&self) -> String {
+        let events = self.events();
+        format!("the peer's last events: {:?}", &events[events.len().saturating_sub(20)..])
     }
 
     fn stop(mut self) -> Vec<Value> {
@@ -424,9 +420,7 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
     let candump = Candump::start("odrive");
     let peer = Peer::start("odrive_peer.py", &peer_args(&config));
     let mut bridge = BridgeProcess::start(&path, &[]);
-    wait_for("drives reported enabled", PEER_REACTION_TIMEOUT, || {
-        bridge.stderr().contains("left drive state: Enabled") && bridge.stderr().contains("right drive state: Enabled")
-    });
+    wait_for("drives reported enabled", || bridge_said(&bridge, &["left drive state: Enabled", "right drive state: Enabled"]));
     let commands = [ACTION_TABLE[0], ACTION_TABLE[3], TrackCommand::new(4.0, -4.0)];
     for (line, command) in ["0", "3", "10 -10"].into_iter().zip(commands) {
         bridge.send(line);
@@ -438,7 +432,7 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
     }
     let events = peer.stop();
     // Heartbeats stop with the peer: the bridge must say so.
-    wait_for("the heartbeat loss report", PEER_REACTION_TIMEOUT, || bridge.stderr().contains("heartbeat lost: right drive (node 3)"));
+    wait_for("the heartbeat loss report", || bridge_said(&bridge, &["heartbeat lost: right drive (node 3)"]));
     let (status, stderr, stats) = bridge.stop(libc::SIGTERM);
     let (_, frames) = candump.stop();
     assert!(status.success(), "{stderr}");
@@ -492,7 +486,7 @@ fn canopen_cia402_drive_is_started_enabled_follows_and_quick_stops() {
         });
     }
     // Then silence: the bridge's watchdog quick-stops both drives.
-    wait_for("the bridge's watchdog", PEER_REACTION_TIMEOUT, || bridge.stderr().contains("watchdog: no fresh command"));
+    wait_for("the bridge's watchdog", || bridge_said(&bridge, &["watchdog: no fresh command"]));
     let quick_stopped = |e: &Value| e["event"] == "controlword" && e["state"] == "QUICK STOP ACTIVE";
     peer.wait_for_each_node("both drives quick-stopped", 0, &nodes, quick_stopped);
     let (status, stderr, stats) = bridge.stop(libc::SIGINT);
@@ -813,21 +807,22 @@ impl DrivePeer {
 
     /// Waits until both drives follow a non-zero command.
     fn wait_following(&self, protocol: ProtocolKind, config: &Config) {
-        let what = format!("{protocol:?} drives to follow");
-        match self {
-            DrivePeer::Simulated(drives) => wait_for(&what, PEER_REACTION_TIMEOUT, || drives.following()),
-            DrivePeer::Python(peer) => peer.wait_for_each_node(&what, 0, &node_ids(config), |e| python_drive_moving(protocol, e)),
-        }
+        self.wait_until(&format!("{protocol:?} drives to follow"), config, true, |e| python_drive_moving(protocol, e));
     }
 
     /// Waits until both drives stopped by themselves.
     fn wait_stopped_by_themselves(&self, protocol: ProtocolKind, config: &Config) {
-        let what = format!("{protocol:?} drives to stop by themselves");
+        let stopped = |e: &Value| python_drive_stopped_by_itself(protocol, e);
+        self.wait_until(&format!("{protocol:?} drives to stop by themselves"), config, false, stopped);
+    }
+
+    /// Waits until the simulated drives' `following` is `following`, or each python drive reported `seen`.
+    fn wait_until(&self, what: &str, config: &Config, following: bool, seen: impl Fn(&Value) -> bool) {
         match self {
-            DrivePeer::Simulated(drives) => wait_for(&what, PEER_REACTION_TIMEOUT, || !drives.following()),
-            DrivePeer::Python(peer) => {
-                peer.wait_for_each_node(&what, 0, &node_ids(config), |e| python_drive_stopped_by_itself(protocol, e))
-            }
+            DrivePeer::Simulated(drives) => wait_for(what, || {
+                if drives.following() == following { Ok(()) } else { Err(format!("the simulated drives' following: {}", !following)) }
+            }),
+            DrivePeer::Python(peer) => peer.wait_for_each_node(what, 0, &node_ids(config), seen),
         }
     }
 
@@ -842,12 +837,24 @@ impl DrivePeer {
     }
 }
 
-fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
-    let deadline = Instant::now() + timeout;
-    while !done() {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+/// Polls `seen` for up to `PEER_REACTION_TIMEOUT`; on a timeout the panic shows what it last saw.
+fn wait_for(what: &str, mut seen: impl FnMut() -> Result<(), String>) {
+    let deadline = Instant::now() + PEER_REACTION_TIMEOUT;
+    while let Err(last_seen) = seen() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}; {last_seen}");
         std::thread::sleep(Duration::from_millis(20));
     }
+}
+
+/// `Ok` once the bridge's stderr holds every one of `lines`.
+fn bridge_said(bridge: &BridgeProcess, lines: &[&str]) -> Result<(), String> {
+    let stderr = bridge.stderr();
+    if lines.iter().all(|line| stderr.contains(line)) {
+        return Ok(());
+    }
+    let mut tail: Vec<&str> = stderr.lines().rev().take(20).collect();
+    tail.reverse();
+    Err(format!("the bridge's last lines:\n{}", tail.join("\n")))
 }
 
 
@@ -928,15 +935,15 @@ fn fault_waits_for_the_operator(protocol: ProtocolKind, config: &Config, path: &
     let nodes = node_ids(config);
     let restarted_at = peer.events().len();
     // --clear-faults acts on faults reported before the first command: wait until it has.
-    wait_for("the restarted bridge to enable both drives", PEER_REACTION_TIMEOUT, || {
-        let stderr = bridge.stderr();
-        Side::BOTH.iter().all(|side| stderr.contains(&format!("{} drive state: Enabled", side.name())))
+    let enabled = Side::BOTH.map(|side| format!("{} drive state: Enabled", side.name()));
+    wait_for("the restarted bridge to enable both drives", || {
+        bridge_said(&bridge, &enabled.each_ref().map(String::as_str)).map_err(|bridge| format!("{bridge}\n{}", peer.last_events()))
     });
     bridge.send("1.5 1.5");
     let moving = |e: &Value| python_drive_moving(protocol, e);
     peer.wait_for_each_node(&format!("{protocol:?} drives to follow a restarted bridge"), restarted_at, &nodes, moving);
     signal(&peer.child, libc::SIGUSR1);
-    wait_for("the fault report", PEER_REACTION_TIMEOUT, || bridge.stderr().contains("right drive fault"));
+    wait_for("the fault report", || bridge_said(&bridge, &["right drive fault"]));
     let other = config.left.node_id;
     let other_stopped = |e: &Value| match protocol {
         ProtocolKind::Odrive => e["event"] == "estop",

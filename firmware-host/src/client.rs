@@ -3,7 +3,7 @@
 use std::io::{self, Read, Write};
 use std::time::{Duration, Instant};
 
-use policy_core::link::{self, FrameError, FrameReader, LinkStatus, Reply, Request};
+use policy_core::link::{self, BoardIdentity, FrameError, FrameReader, LinkStatus, Reply, Request};
 use policy_core::{Action, Observation};
 
 #[derive(Debug, thiserror::Error)]
@@ -20,6 +20,13 @@ pub enum ClientError {
     Refused { error: FrameError, bad_frames: u32 },
     #[error("unexpected reply {got:?} to request {seq}")]
     Unexpected { seq: u16, got: Reply },
+}
+
+/// A board's answer to a status request: what it runs and what its link has seen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BoardStatus {
+    pub identity: BoardIdentity,
+    pub link: LinkStatus,
 }
 
 /// One board on one byte stream. Set a read timeout on the stream (`UnixStream::set_read_timeout`,
@@ -128,10 +135,10 @@ impl<S: Read + Write> LinkClient<S> {
         }
     }
 
-    pub fn status(&mut self) -> Result<LinkStatus, ClientError> {
+    pub fn status(&mut self) -> Result<BoardStatus, ClientError> {
         let seq = self.seq();
         match self.call(Request::Status { seq })? {
-            Reply::Status { seq: s, status } if s == seq => Ok(status),
+            Reply::Status { seq: s, identity, status } if s == seq => Ok(BoardStatus { identity, link: status }),
             got => Err(ClientError::Unexpected { seq, got }),
         }
     }
@@ -140,7 +147,7 @@ impl<S: Read + Write> LinkClient<S> {
     /// first frames may time out or be refused. Flushes with a delimiter, then asks for the
     /// status up to `attempts` times, one stream read timeout apart. A slow board's late replies
     /// to earlier attempts, and its refusals of boot-time garbage, are read past.
-    pub fn handshake(&mut self, attempts: usize) -> Result<LinkStatus, ClientError> {
+    pub fn handshake(&mut self, attempts: usize) -> Result<BoardStatus, ClientError> {
         let mut last = ClientError::Timeout;
         for _ in 0..attempts {
             self.send_raw(&[link::DELIMITER])?;
@@ -148,7 +155,7 @@ impl<S: Read + Write> LinkClient<S> {
             self.send(&Request::Status { seq })?;
             loop {
                 match self.read_reply_within(Duration::ZERO) {
-                    Ok(Reply::Status { seq: s, status }) if s == seq => return Ok(status),
+                    Ok(Reply::Status { seq: s, identity, status }) if s == seq => return Ok(BoardStatus { identity, link: status }),
                     Ok(Reply::Error { error, bad_frames }) => last = ClientError::Refused { error, bad_frames },
                     Ok(got) => last = ClientError::Unexpected { seq, got },
                     Err(e @ ClientError::BadReply(_)) => last = e,

@@ -99,6 +99,8 @@ pub enum QemuError {
     ExitedBeforeSocket { image: PathBuf, status: std::process::ExitStatus },
     #[error("QEMU running {image} opened no serial socket within {waited:?}; killed")]
     NoSocket { image: PathBuf, waited: Duration },
+    #[error("QEMU running {image} named no pseudo-terminal within {waited:?}; killed")]
+    NoPty { image: PathBuf, waited: Duration },
 }
 
 /// The outcome of a self-test run.
@@ -238,6 +240,52 @@ fn wait_for_socket(child: &mut Child, socket: &Path, elf: &Path) -> Result<UnixS
 }
 
 impl Drop for QemuLink {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A link image running in QEMU with its UART on a pseudo-terminal: a real serial device path,
+/// opened like a flashed board's `/dev/ttyACM0`. Killed when dropped.
+pub struct QemuPty {
+    child: Child,
+    /// The terminal QEMU connected the UART to, e.g. `/dev/pts/3`.
+    pub port: PathBuf,
+}
+
+impl QemuPty {
+    pub fn start(elf: &Path) -> Result<Self, QemuError> {
+        if !elf.exists() {
+            return Err(QemuError::MissingImage(elf.to_path_buf()));
+        }
+        let mut child = runner(elf, "pty").stdout(Stdio::piped()).stderr(Stdio::inherit()).spawn().map_err(QemuError::Spawn)?;
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (found, port) = std::sync::mpsc::channel();
+        // QEMU prints "char device redirected to /dev/pts/N (label serial0)"; the thread reads on
+        // until QEMU exits, so QEMU never blocks on a full pipe.
+        std::thread::spawn(move || {
+            for line in std::io::BufRead::lines(std::io::BufReader::new(stdout)).map_while(Result::ok) {
+                if let Some(rest) = line.strip_prefix("char device redirected to ") {
+                    let _ = found.send(PathBuf::from(rest.split_whitespace().next().unwrap_or_default()));
+                }
+            }
+        });
+        match port.recv_timeout(SOCKET_WAIT) {
+            Ok(port) => Ok(Self { child, port }),
+            Err(_) => {
+                let _ = child.kill();
+                let status = child.wait().map_err(QemuError::Spawn)?;
+                match status.code() {
+                    Some(_) => Err(QemuError::ExitedBeforeSocket { image: elf.to_path_buf(), status }),
+                    None => Err(QemuError::NoPty { image: elf.to_path_buf(), waited: SOCKET_WAIT }),
+                }
+            }
+        }
+    }
+}
+
+impl Drop for QemuPty {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();

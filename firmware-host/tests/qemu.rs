@@ -11,6 +11,7 @@ use firmware_host::fixtures::{select_weights, synthetic_observations};
 use firmware_host::image::image_size;
 use firmware_host::qemu::{Board, QemuLink, build_images, image_path, precision_name, repo_root, run_selftest};
 use policy_core::link::{self, FrameError, Reply};
+use policy_core::weights::weights_id;
 use policy_core::{Network, Policy, Precision, STACK_LEN};
 
 const SELFTEST_TIMEOUT: Duration = Duration::from_secs(120);
@@ -205,6 +206,9 @@ fn link_survives_bad_frames(board: Board, precision: Precision) {
     let before = client
         .handshake(20)
         .unwrap_or_else(|e| panic!("{name}: no answer on the serial link: {e}"));
+    assert_eq!(before.identity.weights_id, weights_id(&weights.bytes), "{name}: the board reports other weights");
+    // QEMU on a loaded machine can take seconds over a long frame: a slow answer is no failure here.
+    client.set_reply_timeout(Duration::from_secs(20));
 
     let (mut sent_bad, mut sent_nan) = (0u32, 0u32);
     for (k, &(episode_start, observation)) in observations.iter().enumerate() {
@@ -235,7 +239,7 @@ fn link_survives_bad_frames(board: Board, precision: Precision) {
                 );
                 assert_eq!(
                     bad_frames,
-                    before.bad_frames + sent_bad,
+                    before.link.bad_frames + sent_bad,
                     "{name}: bad frame count after {what}"
                 );
             }
@@ -252,16 +256,17 @@ fn link_survives_bad_frames(board: Board, precision: Precision) {
         );
     }
     let after = client.status().unwrap();
-    assert_eq!(after.bad_frames, before.bad_frames + sent_bad);
+    assert_eq!(after.link.bad_frames, before.link.bad_frames + sent_bad);
     assert_eq!(
-        after.rejected_observations,
-        before.rejected_observations + sent_nan
+        after.link.rejected_observations,
+        before.link.rejected_observations + sent_nan
     );
     assert!(
         sent_nan > 0,
         "the observations should include a NaN reading"
     );
     // A silent board is a timeout, not a hang.
+    client.set_reply_timeout(Duration::ZERO);
     client.send_raw(&[0x41]).unwrap();
     assert!(matches!(client.read_reply(), Err(ClientError::Timeout)));
     println!(

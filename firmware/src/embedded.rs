@@ -1,5 +1,6 @@
 //! The weights and golden files the build script chose, embedded in flash.
 
+use policy_core::link::BoardIdentity;
 use policy_core::{Network, Policy, STACK_LEN, WeightsError, WidenedError};
 
 /// `include_bytes!` data aligned to 4 bytes, so word loads from the weights are aligned where
@@ -48,6 +49,26 @@ pub fn policy() -> Result<Policy<'static, STACK_LEN>, PolicyError> {
         network.attach_widened(widened()).map_err(PolicyError::Widened)?;
     }
     Policy::new(network).map_err(PolicyError::Weights)
+}
+
+/// What the link reports the board runs: this firmware's version and the id of the weights
+/// read back from flash, so the host checks the weights the board really has.
+pub fn identity() -> BoardIdentity {
+    BoardIdentity { firmware_version: FIRMWARE_VERSION, weights_id: policy_core::weights::weights_id(weights()) }
+}
+
+/// The crate version, (major, minor, patch).
+pub const FIRMWARE_VERSION: [u8; 3] = [
+    version_part(env!("CARGO_PKG_VERSION_MAJOR")),
+    version_part(env!("CARGO_PKG_VERSION_MINOR")),
+    version_part(env!("CARGO_PKG_VERSION_PATCH")),
+];
+
+const fn version_part(digits: &str) -> u8 {
+    match u8::from_str_radix(digits, 10) {
+        Ok(part) => part,
+        Err(_) => panic!("a version part above 255"),
+    }
 }
 
 /// Observations with the host's actions, for the self-test.

@@ -218,19 +218,20 @@ pub fn write_json(path: &std::path::Path, value: &impl Serialize) -> Result<(), 
     std::fs::write(path, text + "\n")
 }
 
+/// The controllers a command's `--baseline`, `--policy` and `--int8` name: the baseline, else the
+/// policy file, else the shipped policy (f32, or int8 with `int8`).
+pub fn controller_factory(baseline: Option<Baseline>, policy: Option<&std::path::Path>, int8: bool) -> Result<Box<ControllerFactory<'static>>, crate::trained::TrainedPolicyError> {
+    if let Some(baseline) = baseline {
+        return Ok(Box::new(move |_: Segment, seed: u64| baseline.controller(seed)));
+    }
+    let path = policy.map_or_else(|| crate::trained::default_policy_path(int8), std::path::Path::to_path_buf);
+    Ok(Box::new(crate::trained::PolicyFile::load(&path)?.controller_factory()))
+}
+
 pub fn run(args: &EvalArgs) -> Result<(), EvalError> {
     let scenario = load_scenario(args.scenario.as_deref())?;
-    let outcomes = match args.baseline {
-        Some(baseline) => {
-            let factory = move |_: Segment, seed: u64| baseline.controller(seed);
-            run_episodes(&scenario, &Segment::ALL, args.episodes_per_segment, args.seed, &factory)?
-        }
-        None => {
-            let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
-            let factory = crate::trained::PolicyFile::load(&path)?.controller_factory();
-            run_episodes(&scenario, &Segment::ALL, args.episodes_per_segment, args.seed, &factory)?
-        }
-    };
+    let factory = controller_factory(args.baseline, args.policy.as_deref(), args.int8)?;
+    let outcomes = run_episodes(&scenario, &Segment::ALL, args.episodes_per_segment, args.seed, &factory)?;
     let report = EvalReport::from_outcomes(&Segment::ALL, &outcomes);
     // The file first: `eval ... | head` may end the process at the first print.
     if let Some(path) = &args.json {

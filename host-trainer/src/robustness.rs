@@ -3,6 +3,7 @@
 //! Every range's minimum and maximum becomes a fixed world of its own (everything else nominal,
 //! no noise), and so do the largest command latency and the observation noise alone. A policy
 //! that is good on average over the draws can still fail at one edge; this table shows which.
+//! `--sweep KEY` walks one range end to end instead, to show where along it a policy breaks.
 
 use std::path::PathBuf;
 
@@ -45,6 +46,25 @@ pub fn single_extremes(scenario: &Scenario) -> Vec<Extreme> {
     extremes
 }
 
+/// `points` evenly spaced values of one range, `key` (e.g. `sphere.radius_m`), both ends
+/// included: each a fixed world with everything else nominal, to see where along the range a
+/// policy breaks.
+pub fn sweep(scenario: &Scenario, key: &str, points: u32) -> Result<Vec<Extreme>, String> {
+    let Some(randomize) = &scenario.randomize else { return Err("the scenario has no [randomize] section".into()) };
+    let Some((_, [min, max])) = randomize.ranges().find(|(k, _)| k == key) else {
+        let keys: Vec<String> = randomize.ranges().map(|(k, _)| k).collect();
+        return Err(format!("--sweep {key}: not a range of the scenario; its ranges are {}", keys.join(", ")));
+    };
+    let nominal = scenario.nominal();
+    let steps = points.max(2) - 1;
+    Ok((0..=steps)
+        .map(|i| {
+            let value = min + (max - min) * i as f32 / steps as f32;
+            Extreme { name: format!("{key} = {value}"), scenario: nominal.with_values([(key, value)]).expect("keys checked when the scenario loaded") }
+        })
+        .collect())
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct ExtremeReport {
     pub name: String,
@@ -65,8 +85,13 @@ pub struct RobustnessReport {
 
 /// Runs `make_controller` on every extreme of `scenario`.
 pub fn measure(scenario: &Scenario, episodes_per_segment: u32, seed: u64, make_controller: &ControllerFactory<'_>) -> Result<RobustnessReport, crate::env::EnvError> {
+    measure_worlds(single_extremes(scenario), episodes_per_segment, seed, make_controller)
+}
+
+/// Runs `make_controller` on each of `worlds`.
+pub fn measure_worlds(worlds: Vec<Extreme>, episodes_per_segment: u32, seed: u64, make_controller: &ControllerFactory<'_>) -> Result<RobustnessReport, crate::env::EnvError> {
     let mut extremes = Vec::new();
-    for extreme in single_extremes(scenario) {
+    for extreme in worlds {
         let outcomes = run_episodes(&extreme.scenario, &Segment::ALL, episodes_per_segment, seed, make_controller)?;
         let report = EvalReport::from_outcomes(&Segment::ALL, &outcomes);
         let rates: Vec<f64> = report.segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).collect();
@@ -94,6 +119,9 @@ impl RobustnessReport {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RobustnessArgs {
+    /// A baseline instead of a trained policy (`forward` shows how much of each world is easy).
+    #[arg(long, value_enum, conflicts_with_all = ["policy", "int8"])]
+    pub baseline: Option<crate::baseline::Baseline>,
     /// Trained policy file (default: the shipped f32 policy).
     #[arg(long)]
     pub policy: Option<PathBuf>,
@@ -109,6 +137,13 @@ pub struct RobustnessArgs {
     /// Base seed of the starts (as `eval`'s).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Instead of the extremes: `--points` evenly spaced values of this one range (e.g.
+    /// `sphere.radius_m`), everything else nominal.
+    #[arg(long)]
+    pub sweep: Option<String>,
+    /// Values of the `--sweep` range, its two ends included.
+    #[arg(long, default_value_t = 5, requires = "sweep", value_parser = clap::value_parser!(u32).range(2..=100))]
+    pub points: u32,
     /// Where to write the JSON report.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -119,9 +154,12 @@ pub fn run(args: &RobustnessArgs) -> Result<(), Box<dyn std::error::Error>> {
     if scenario.randomize.is_none() {
         return Err(format!("scenario {} has no [randomize] section: there are no extremes to try", args.scenario.as_deref().map_or("(built-in)".into(), |p| p.display().to_string())).into());
     }
-    let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
-    let factory = crate::trained::PolicyFile::load(&path)?.controller_factory();
-    let report = measure(&scenario, args.episodes_per_segment, args.seed, &factory)?;
+    let factory = crate::eval::controller_factory(args.baseline, args.policy.as_deref(), args.int8)?;
+    let worlds = match &args.sweep {
+        Some(key) => sweep(&scenario, key, args.points)?,
+        None => single_extremes(&scenario),
+    };
+    let report = measure_worlds(worlds, args.episodes_per_segment, args.seed, &factory)?;
     if let Some(json) = &args.json {
         write_json(json, &report).map_err(|e| format!("cannot write {}: {e}", json.display()))?;
     }
@@ -144,5 +182,16 @@ mod tests {
         assert_eq!(radius.scenario.robot, scenario.robot, "nothing else changes");
         assert!(radius.scenario.randomize.is_none());
         assert!(single_extremes(&Scenario::default()).is_empty());
+    }
+
+    #[test]
+    fn a_sweep_spans_one_range_end_to_end_and_names_the_ranges_of_a_wrong_key() {
+        let scenario = Scenario::randomized();
+        let radii: Vec<f32> = sweep(&scenario, "sphere.radius_m", 5).unwrap().iter().map(|w| w.scenario.sphere.radius_m).collect();
+        assert_eq!(radii.len(), 5);
+        assert_eq!((radii[0], radii[4]), (0.030, 0.040));
+        assert!((radii[2] - 0.035).abs() < 1e-6, "{radii:?}");
+        let e = sweep(&scenario, "sphere.radius", 5).unwrap_err();
+        assert!(e.contains("not a range") && e.contains("sphere.radius_m"), "{e}");
     }
 }

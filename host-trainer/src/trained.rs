@@ -32,6 +32,7 @@ pub enum TrainedPolicyError {
 pub struct PolicyFile {
     network: Network<'static>,
     path: PathBuf,
+    weights_id: u32,
 }
 
 impl PolicyFile {
@@ -50,11 +51,16 @@ impl PolicyFile {
             network.attach_transposed(transposed).expect("the copy was built from this network");
         }
         Policy::<STACK_LEN>::new(network.clone()).map_err(invalid)?;
-        Ok(Self { network, path: path.to_path_buf() })
+        Ok(Self { network, path: path.to_path_buf(), weights_id: policy_core::weights::weights_id(bytes) })
     }
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// The file's id, which a board reports for the weights it runs.
+    pub fn weights_id(&self) -> u32 {
+        self.weights_id
     }
 
     pub fn precision(&self) -> Precision {

@@ -55,7 +55,7 @@ fn decision(c: &mut Criterion) {
     decisions(c, "decision_shipped", &read("default.postcard"), &read("default-int8.postcard"), &observations);
 }
 
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[cfg(target_arch = "x86_64")]
 fn layer_kernels(c: &mut Criterion) {
     use policy_core::f32_kernel::{self, x86 as f32_x86};
     use policy_core::int8_kernel::{self, x86 as int8_x86};
@@ -67,7 +67,7 @@ fn layer_kernels(c: &mut Criterion) {
     let weights_int8: Vec<u8> = (0..D_IN * D_OUT).map(|_| rng.next_u64() as u8).collect();
     let x_int8: Vec<i16> = (0..D_IN).map(|_| (rng.next_u64() % 32768) as i16).collect();
     let (mut out_f32, mut out_int8) = (vec![0.0f32; D_OUT], vec![0i32; D_OUT]);
-    let avx512 = f32_x86::has_avx512();
+    let (avx2, avx512) = (f32_x86::has_avx2(), f32_x86::has_avx512());
     let mut group = c.benchmark_group("layer_128_to_512");
     group.bench_function("f32_portable", |b| {
         b.iter(|| {
@@ -76,20 +76,24 @@ fn layer_kernels(c: &mut Criterion) {
             }
         })
     });
-    // SAFETY: AVX2 is enabled for the whole build; AVX-512 only where detected.
-    group.bench_function("f32_avx2", |b| b.iter(|| unsafe { f32_x86::matvec_avx2(black_box(&weights_f32), &x_f32, &mut out_f32) }));
+    // SAFETY: each kernel only where its instructions were detected.
+    if avx2 {
+        group.bench_function("f32_avx2", |b| b.iter(|| unsafe { f32_x86::matvec_avx2(black_box(&weights_f32), &x_f32, &mut out_f32) }));
+    }
     if avx512 {
         group.bench_function("f32_avx512", |b| b.iter(|| unsafe { f32_x86::matvec_avx512(black_box(&weights_f32), &x_f32, &mut out_f32) }));
     }
     group.bench_function("int8_portable", |b| b.iter(|| int8_kernel::matvec_portable(black_box(&weights_int8), &x_int8, &mut out_int8)));
-    group.bench_function("int8_avx2", |b| b.iter(|| unsafe { int8_x86::matvec_avx2(black_box(&weights_int8), &x_int8, &mut out_int8) }));
+    if avx2 {
+        group.bench_function("int8_avx2", |b| b.iter(|| unsafe { int8_x86::matvec_avx2(black_box(&weights_int8), &x_int8, &mut out_int8) }));
+    }
     if avx512 {
         group.bench_function("int8_avx512", |b| b.iter(|| unsafe { int8_x86::matvec_avx512(black_box(&weights_int8), &x_int8, &mut out_int8) }));
     }
     group.finish();
 }
 
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+#[cfg(not(target_arch = "x86_64"))]
 fn layer_kernels(_: &mut Criterion) {}
 
 criterion_group!(benches, decision, layer_kernels);

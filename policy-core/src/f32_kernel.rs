@@ -51,9 +51,14 @@ pub fn dot_portable(row: &[u8], x: &[f32]) -> f32 {
 /// Panics if `weights` does not hold exactly those rows.
 pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
     assert!(weights.len() == 4 * x.len() * out.len(), "matvec: weights are not out.len() rows of x.len() f32");
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[cfg(target_arch = "x86_64")]
     x86::matvec(weights, x, out);
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2")))]
+    #[cfg(not(target_arch = "x86_64"))]
+    matvec_rows(weights, x, out);
+}
+
+/// `matvec` one row at a time with `dot`.
+fn matvec_rows(weights: &[u8], x: &[f32], out: &mut [f32]) {
     for (j, y) in out.iter_mut().enumerate() {
         *y = dot(&weights[4 * j * x.len()..4 * (j + 1) * x.len()], x);
     }
@@ -71,7 +76,7 @@ pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
 // take this path (the firmware, which attaches no columns).
 #[inline(never)]
 pub fn matvec_columns(columns: &[u8], x: &[f32], out: &mut [f32]) {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[cfg(target_arch = "x86_64")]
     if x86::has_avx512() {
         // SAFETY: the CPU has AVX-512.
         return unsafe { x86::matvec_columns_avx512(columns, x, out) };
@@ -209,22 +214,25 @@ pub fn dot(row: &[u8], x: &[f32]) -> f32 {
 }
 
 /// x86_64 host kernels: AVX2 (two 8-lane registers hold a row's 16 partial sums) and AVX-512
-/// (one 16-lane register), chosen at run time. Three (AVX2) or four (AVX-512) rows per pass
+/// (one 16-lane register), chosen at run time, so one baseline x86-64 binary runs on any x86-64
+/// CPU and uses the widest vectors it has. Three (AVX2) or four (AVX-512) rows per pass
 /// share each load of `x`. The products and sums are separate multiply and add instructions
 /// (never FMA), lane `k` takes inputs `k`, `k + 16`, ... in order and the tree is
 /// `dot_portable`'s, so every output is the same sequence of f32 operations, bit for bit.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[cfg(target_arch = "x86_64")]
 pub mod x86 {
     use super::LANES;
     use crate::weights::{MAX_WIDTH, f32_at};
     use core::arch::x86_64::*;
     use core::sync::atomic::{AtomicU8, Ordering};
 
-    /// The layer product with AVX-512 where the CPU has it, else AVX2.
+    /// The layer product with AVX-512 where the CPU has it, else AVX2, else one row at a time.
     pub fn matvec(weights: &[u8], x: &[f32], out: &mut [f32]) {
-        // SAFETY: AVX2 is enabled for the whole build (the cfg); AVX-512 was detected.
-        unsafe {
-            if has_avx512() { matvec_avx512(weights, x, out) } else { matvec_avx2(weights, x, out) }
+        // SAFETY: each kernel runs only where its instructions were detected.
+        match simd() {
+            Simd::Avx512 => unsafe { matvec_avx512(weights, x, out) },
+            Simd::Avx2 => unsafe { matvec_avx2(weights, x, out) },
+            Simd::Scalar => super::matvec_rows(weights, x, out),
         }
     }
 
@@ -238,38 +246,59 @@ pub mod x86 {
         super::matvec_columns_portable(columns, x, out)
     }
 
-    /// Whether this CPU and its OS run the AVX-512 kernels here and in `int8_kernel` (F, BW, VL
-    /// and VNNI; ZMM state saved by the OS). Asked once with CPUID and XGETBV: `std`'s detection
-    /// is not available to a `no_std` crate. Valgrind's CPU has no AVX-512, so it counts AVX2.
-    pub fn has_avx512() -> bool {
-        const UNKNOWN: u8 = 0;
-        const NO: u8 = 1;
-        const YES: u8 = 2;
+    /// The widest kernels of this module and of `int8_kernel` that this CPU and its OS run.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+    pub enum Simd {
+        Scalar = 0,
+        /// AVX2 (x86-64-v3), YMM state saved by the OS.
+        Avx2 = 1,
+        /// AVX-512 F, BW, VL and VNNI, ZMM state saved by the OS.
+        Avx512 = 2,
+    }
+
+    /// This CPU's `Simd`, asked once with CPUID and XGETBV: `std`'s detection is not available to
+    /// a `no_std` crate. Valgrind's CPU has no AVX-512, so it counts AVX2.
+    pub fn simd() -> Simd {
+        const UNKNOWN: u8 = u8::MAX;
         static STATE: AtomicU8 = AtomicU8::new(UNKNOWN);
         match STATE.load(Ordering::Relaxed) {
-            UNKNOWN => {
-                let yes = detect_avx512();
-                STATE.store(if yes { YES } else { NO }, Ordering::Relaxed);
-                yes
+            0 => Simd::Scalar,
+            1 => Simd::Avx2,
+            2 => Simd::Avx512,
+            _ => {
+                let simd = detect();
+                STATE.store(simd as u8, Ordering::Relaxed);
+                simd
             }
-            state => state == YES,
         }
     }
 
-    fn detect_avx512() -> bool {
+    pub fn has_avx2() -> bool {
+        simd() >= Simd::Avx2
+    }
+
+    pub fn has_avx512() -> bool {
+        simd() == Simd::Avx512
+    }
+
+    fn detect() -> Simd {
         let bit = |word: u32, n: u32| word & (1 << n) != 0;
         let (max_leaf, leaf1) = (__cpuid(0).eax, __cpuid(1));
-        if max_leaf < 7 || !bit(leaf1.ecx, 27) {
-            return false; // no leaf 7, or no OSXSAVE (then XGETBV is undefined)
+        if max_leaf < 7 || !bit(leaf1.ecx, 27) || !bit(leaf1.ecx, 28) {
+            return Simd::Scalar; // no leaf 7, no OSXSAVE (then XGETBV is undefined) or no AVX
         }
         let leaf7 = __cpuid_count(7, 0);
-        let (avx512f, avx512bw, avx512vl) = (bit(leaf7.ebx, 16), bit(leaf7.ebx, 30), bit(leaf7.ebx, 31));
-        let avx512vnni = bit(leaf7.ecx, 11);
-        // XCR0: SSE, AVX, opmask, upper ZMM0-15 and ZMM16-31 state enabled by the OS.
-        const ZMM_STATE: u64 = 0b1110_0110;
         // SAFETY: OSXSAVE is set, so XGETBV exists and XCR0 is readable.
         let xcr0 = unsafe { xgetbv0() };
-        avx512f && avx512bw && avx512vl && avx512vnni && xcr0 & ZMM_STATE == ZMM_STATE
+        // XCR0: SSE and AVX state; then opmask, upper ZMM0-15 and ZMM16-31 state.
+        const YMM_STATE: u64 = 0b0000_0110;
+        const ZMM_STATE: u64 = 0b1110_0110;
+        if !bit(leaf7.ebx, 5) || xcr0 & YMM_STATE != YMM_STATE {
+            return Simd::Scalar;
+        }
+        let (avx512f, avx512bw, avx512vl) = (bit(leaf7.ebx, 16), bit(leaf7.ebx, 30), bit(leaf7.ebx, 31));
+        let avx512vnni = bit(leaf7.ecx, 11);
+        if avx512f && avx512bw && avx512vl && avx512vnni && xcr0 & ZMM_STATE == ZMM_STATE { Simd::Avx512 } else { Simd::Avx2 }
     }
 
     /// # Safety
@@ -599,11 +628,13 @@ mod tests {
     /// Every layer kernel this machine runs.
     fn kernels() -> Vec<(&'static str, Kernel)> {
         #[allow(unused_mut)]
-        let mut kernels: Vec<(&'static str, Kernel)> = std::vec![("matvec", matvec)];
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        let mut kernels: Vec<(&'static str, Kernel)> = std::vec![("matvec", matvec), ("rows", matvec_rows)];
+        #[cfg(target_arch = "x86_64")]
         {
-            // SAFETY: AVX2 is enabled for the whole build; AVX-512 only where detected.
-            kernels.push(("avx2", |w, x, out| unsafe { x86::matvec_avx2(w, x, out) }));
+            // SAFETY: each kernel only where its instructions were detected.
+            if x86::has_avx2() {
+                kernels.push(("avx2", |w, x, out| unsafe { x86::matvec_avx2(w, x, out) }));
+            }
             if x86::has_avx512() {
                 kernels.push(("avx512", |w, x, out| unsafe { x86::matvec_avx512(w, x, out) }));
             }

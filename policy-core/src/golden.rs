@@ -5,6 +5,8 @@
 //! from, so a golden file replayed against other weights is refused rather than "failing".
 //! Steps are decoded one at a time from the borrowed bytes: replay needs no RAM for the file.
 
+use crate::checksum::{self, CRC_LEN, CRC32};
+use crate::weights::weights_id;
 use serde::{Deserialize, Serialize};
 
 use crate::action::{Action, N_ACTIONS};
@@ -13,8 +15,6 @@ use crate::weights::Precision;
 
 pub const GOLDEN_MAGIC: [u8; 4] = *b"CRGF";
 pub const GOLDEN_VERSION: u16 = 1;
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-const CRC_LEN: usize = 4;
 
 /// Where the observations came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -83,13 +83,6 @@ impl core::fmt::Display for GoldenError {
 
 impl core::error::Error for GoldenError {}
 
-/// Identifies a weights file: the CRC-32 of all but its last four bytes, which for a weights
-/// file is the CRC it stores over its body. (The CRC of a whole file that ends in its own CRC is
-/// the same constant for every file, so it cannot serve.)
-pub fn weights_id(weights_file: &[u8]) -> u32 {
-    CRC.checksum(&weights_file[..weights_file.len().saturating_sub(CRC_LEN)])
-}
-
 /// A checked golden file, borrowed.
 #[derive(Debug, Clone, Copy)]
 pub struct Golden<'a> {
@@ -103,9 +96,9 @@ impl<'a> Golden<'a> {
         if bytes.len() < CRC_LEN {
             return Err(GoldenError::Truncated { len: bytes.len() });
         }
-        let (body, crc) = bytes.split_at(bytes.len() - CRC_LEN);
-        let stored = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-        let computed = CRC.checksum(body);
+        let body = &bytes[..bytes.len() - CRC_LEN];
+        let stored = checksum::stored(bytes);
+        let computed = CRC32.checksum(body);
         if stored != computed {
             return Err(GoldenError::CrcMismatch { stored, computed });
         }
@@ -164,7 +157,7 @@ pub fn encode(precision: Precision, weights_file: &[u8], source: GoldenSource, s
     for step in steps {
         bytes.extend(postcard::to_allocvec(step).unwrap_or_default());
     }
-    let crc = CRC.checksum(&bytes);
+    let crc = CRC32.checksum(&bytes);
     bytes.extend_from_slice(&crc.to_le_bytes());
     bytes
 }

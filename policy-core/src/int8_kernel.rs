@@ -43,9 +43,9 @@ pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
 pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
     dsp::matvec(weights, x, acc);
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[cfg(target_arch = "x86_64")]
     x86::matvec(weights, x, acc);
-    #[cfg(not(any(all(target_arch = "arm", target_feature = "dsp"), all(target_arch = "x86_64", target_feature = "avx2"))))]
+    #[cfg(not(any(all(target_arch = "arm", target_feature = "dsp"), target_arch = "x86_64")))]
     matvec_portable(weights, x, acc);
 }
 
@@ -71,21 +71,23 @@ pub fn matvec_widened_portable(weights: &[u8], x: &[i16], acc: &mut [i32]) {
 /// x86_64 host kernels. VPMOVSXBW widens the i8 weights to i16 and VPMADDWD multiplies them
 /// with the activations, adding adjacent pairs into i32 lanes (AVX2, 16 inputs per step), or
 /// VPDPWSSD does both and the accumulation in one instruction (AVX-512 VNNI, 32 inputs per step,
-/// chosen at run time). Four rows per pass share each activation load and one transposed
+/// chosen at run time, as is AVX2 itself: without it the portable kernel runs). Four rows per pass share each activation load and one transposed
 /// reduction. Nothing overflows: a lane pair is at most 2 x 128 x 32767, a row at most
 /// MAX_WIDTH x 128 x 32767 < 2^31.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+#[cfg(target_arch = "x86_64")]
 pub mod x86 {
-    use crate::f32_kernel::x86::has_avx512;
+    use crate::f32_kernel::x86::{Simd, simd};
     use core::arch::x86_64::*;
 
     const ROWS_PER_PASS: usize = 4;
 
-    /// The layer product with AVX-512 VNNI where the CPU has it, else AVX2.
+    /// The layer product with AVX-512 VNNI where the CPU has it, else AVX2, else portable.
     pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
-        // SAFETY: AVX2 is enabled for the whole build (the cfg); AVX-512 was detected.
-        unsafe {
-            if has_avx512() { matvec_avx512(weights, x, acc) } else { matvec_avx2(weights, x, acc) }
+        // SAFETY: each kernel runs only where its instructions were detected.
+        match simd() {
+            Simd::Avx512 => unsafe { matvec_avx512(weights, x, acc) },
+            Simd::Avx2 => unsafe { matvec_avx2(weights, x, acc) },
+            Simd::Scalar => super::matvec_portable(weights, x, acc),
         }
     }
 
@@ -543,10 +545,12 @@ mod tests {
     fn kernels() -> std::vec::Vec<(&'static str, Kernel)> {
         #[allow(unused_mut)]
         let mut kernels: std::vec::Vec<(&'static str, Kernel)> = std::vec![("portable", matvec_portable), ("matvec", matvec)];
-        #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+        #[cfg(target_arch = "x86_64")]
         {
-            // SAFETY: AVX2 is enabled for the whole build; AVX-512 only where detected.
-            kernels.push(("avx2", |w, x, acc| unsafe { x86::matvec_avx2(w, x, acc) }));
+            // SAFETY: each kernel only where its instructions were detected.
+            if crate::f32_kernel::x86::has_avx2() {
+                kernels.push(("avx2", |w, x, acc| unsafe { x86::matvec_avx2(w, x, acc) }));
+            }
             if crate::f32_kernel::x86::has_avx512() {
                 kernels.push(("avx512", |w, x, acc| unsafe { x86::matvec_avx512(w, x, acc) }));
             }

@@ -9,6 +9,7 @@
 extern crate alloc;
 
 pub mod action;
+mod checksum;
 #[cfg(feature = "alloc")]
 pub mod encode;
 pub mod f32_kernel;

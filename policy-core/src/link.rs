@@ -10,12 +10,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::action::Action;
+use crate::checksum::{self, CRC_LEN, CRC32};
 use crate::observation::Observation;
 use crate::policy::Policy;
 
-/// The frame checksum (the one zlib, Ethernet and PNG use).
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-const CRC_LEN: usize = 4;
 /// Longest postcard-encoded message: `Request::Act` is 1 tag + at most 3 bytes of sequence
 /// number + 13 f32 = 56 bytes; the rest is headroom for replies.
 pub const MAX_MESSAGE_LEN: usize = 64;
@@ -33,7 +31,7 @@ pub enum Request {
     Act { seq: u16, observation: Observation },
     /// Start a new episode: clear the state stack.
     Reset { seq: u16 },
-    /// Ask for the counters.
+    /// Ask who the board is and for its counters.
     Status { seq: u16 },
 }
 
@@ -43,10 +41,19 @@ pub enum Reply {
     /// The action to drive (a non-finite observation yields `Stop` and counts as rejected).
     Action { seq: u16, action: Action },
     ResetDone { seq: u16 },
-    Status { seq: u16, status: LinkStatus },
+    Status { seq: u16, identity: BoardIdentity, status: LinkStatus },
     /// The frame was refused; nothing was acted upon. Its sequence number is unknown because
     /// the frame could not be trusted.
     Error { error: FrameError, bad_frames: u32 },
+}
+
+/// What a board runs: the host checks it before it trusts the board's actions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BoardIdentity {
+    /// The firmware's version (major, minor, patch).
+    pub firmware_version: [u8; 3],
+    /// [`weights_id`](crate::weights::weights_id) of the weights file the board runs.
+    pub weights_id: u32,
 }
 
 /// What the board has seen since it started.
@@ -108,7 +115,7 @@ impl core::error::Error for EncodeError {}
 pub fn encode<T: Serialize>(message: &T, out: &mut [u8]) -> Result<usize, EncodeError> {
     let mut body = [0u8; MAX_MESSAGE_LEN + CRC_LEN];
     let len = postcard::to_slice(message, &mut body[..MAX_MESSAGE_LEN]).map_err(|_| EncodeError)?.len();
-    let crc = CRC.checksum(&body[..len]);
+    let crc = CRC32.checksum(&body[..len]);
     body[len..len + CRC_LEN].copy_from_slice(&crc.to_le_bytes());
     let encoded = cobs::try_encode(&body[..len + CRC_LEN], out).map_err(|_| EncodeError)?;
     *out.get_mut(encoded).ok_or(EncodeError)? = DELIMITER;
@@ -121,9 +128,9 @@ pub fn decode<'a, T: Deserialize<'a>>(frame: &'a mut [u8]) -> Result<T, FrameErr
     if len <= CRC_LEN {
         return Err(FrameError::Short { len: len as u16 });
     }
-    let (body, crc) = frame[..len].split_at(len - CRC_LEN);
-    let stored = u32::from_le_bytes([crc[0], crc[1], crc[2], crc[3]]);
-    let computed = CRC.checksum(body);
+    let body = &frame[..len - CRC_LEN];
+    let stored = checksum::stored(&frame[..len]);
+    let computed = CRC32.checksum(body);
     if stored != computed {
         return Err(FrameError::CrcMismatch { stored, computed });
     }
@@ -179,12 +186,13 @@ impl FrameReader {
 #[derive(Debug)]
 pub struct Responder<'a, const M: usize> {
     policy: Policy<'a, M>,
+    identity: BoardIdentity,
     status: LinkStatus,
 }
 
 impl<'a, const M: usize> Responder<'a, M> {
-    pub fn new(policy: Policy<'a, M>) -> Self {
-        Self { policy, status: LinkStatus::default() }
+    pub fn new(policy: Policy<'a, M>, identity: BoardIdentity) -> Self {
+        Self { policy, identity, status: LinkStatus::default() }
     }
 
     /// The reply to one frame as [`FrameReader::push`] returned it.
@@ -202,7 +210,7 @@ impl<'a, const M: usize> Responder<'a, M> {
                         self.policy.reset();
                         Reply::ResetDone { seq }
                     }
-                    Request::Status { seq } => Reply::Status { seq, status: self.status },
+                    Request::Status { seq } => Reply::Status { seq, identity: self.identity, status: self.status },
                 }
             }
             Err(error) => {
@@ -286,11 +294,31 @@ mod tests {
         let mut body = [0u8; 16];
         let len = postcard::to_slice(&Request::Reset { seq: 1 }, &mut body).unwrap().len();
         body[len] = 9;
-        let crc = CRC.checksum(&body[..len + 1]);
+        let crc = CRC32.checksum(&body[..len + 1]);
         body[len + 1..len + 5].copy_from_slice(&crc.to_le_bytes());
         let mut wire = [0u8; 32];
         let n = cobs::encode(&body[..len + 5], &mut wire);
         assert_eq!(decode::<Request>(&mut wire[..n]), Err(FrameError::TrailingBytes { count: 1 }));
+    }
+
+    /// The board says who it is: its firmware version and the id of the weights it runs.
+    #[cfg(feature = "alloc")]
+    #[test]
+    fn status_reports_the_board_identity_and_counts_frames() {
+        use crate::{FloatNetwork, Network, OBS_LEN, STACK_LEN};
+        let file = FloatNetwork::stand_in(3, &[OBS_LEN * STACK_LEN, 16, 9]).encode().unwrap();
+        let policy = Policy::<STACK_LEN>::new(Network::from_bytes(&file).unwrap()).unwrap();
+        let identity = BoardIdentity { firmware_version: [0, 1, 0], weights_id: crate::weights::weights_id(&file) };
+        let mut responder = Responder::new(policy, identity);
+        let mut wire = [0u8; MAX_FRAME_LEN];
+        let mut ask = |request: &Request, responder: &mut Responder<'_, STACK_LEN>| {
+            let len = encode(request, &mut wire).unwrap();
+            responder.respond(Ok(&mut wire[..len - 1]))
+        };
+        ask(&Request::Reset { seq: 1 }, &mut responder);
+        let reply = ask(&Request::Status { seq: 2 }, &mut responder);
+        let status = LinkStatus { good_frames: 2, bad_frames: 0, rejected_observations: 0 };
+        assert_eq!(reply, Reply::Status { seq: 2, identity, status });
     }
 
     #[test]
@@ -304,7 +332,8 @@ mod tests {
             encode(&r, &mut wire).unwrap();
         }
         let status = LinkStatus { good_frames: u32::MAX, bad_frames: u32::MAX, rejected_observations: u32::MAX };
-        encode(&Reply::Status { seq: u16::MAX, status }, &mut wire).unwrap();
+        let identity = BoardIdentity { firmware_version: [u8::MAX; 3], weights_id: u32::MAX };
+        encode(&Reply::Status { seq: u16::MAX, identity, status }, &mut wire).unwrap();
         encode(&Reply::Error { error: FrameError::CrcMismatch { stored: u32::MAX, computed: u32::MAX }, bad_frames: u32::MAX }, &mut wire)
             .unwrap();
     }

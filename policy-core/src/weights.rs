@@ -9,6 +9,7 @@ use core::fmt;
 
 use serde::{Deserialize, Serialize};
 
+use crate::checksum::{self, CRC_LEN, CRC32};
 use crate::mirror::Symmetry;
 use crate::observation::OBS_LEN;
 
@@ -20,8 +21,6 @@ pub const FORMAT_VERSION: u16 = 3;
 pub const MAX_LAYERS: usize = 8;
 /// Widest layer input or output a network may have; bounds the forward pass's stack buffers.
 pub const MAX_WIDTH: usize = 256;
-const CRC_LEN: usize = 4;
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// How the weights are stored and the forward pass computes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -194,6 +193,22 @@ impl fmt::Display for LayerName {
 
 impl core::error::Error for WeightsError {}
 
+/// Identifies a weights file: the CRC-32 of all but its last four bytes, which for a well-formed
+/// file is the CRC it stores over its body. (The CRC of a whole file that ends in its own CRC is
+/// the same constant for every file, so it cannot serve.) Golden files name their weights by it,
+/// and a board reports the id of the weights it runs.
+///
+/// ```
+/// # #[cfg(feature = "alloc")] {
+/// use policy_core::{FloatNetwork, OBS_LEN, STACK_LEN, weights::weights_id};
+/// let file = FloatNetwork::stand_in(7, &[OBS_LEN * STACK_LEN, 8, 9]).encode().unwrap();
+/// assert_eq!(weights_id(&file).to_le_bytes(), file[file.len() - 4..]);
+/// # }
+/// ```
+pub fn weights_id(weights_file: &[u8]) -> u32 {
+    CRC32.checksum(&weights_file[..weights_file.len().saturating_sub(CRC_LEN)])
+}
+
 /// Checks magic and CRC, then decodes the body. Shape and value checks follow in `network`.
 pub(crate) fn decode_body(bytes: &[u8]) -> Result<Body<'_>, WeightsError> {
     let min = MAGIC.len() + CRC_LEN;
@@ -204,9 +219,9 @@ pub(crate) fn decode_body(bytes: &[u8]) -> Result<Body<'_>, WeightsError> {
     if found != MAGIC {
         return Err(WeightsError::BadMagic { found });
     }
-    let (body, crc_bytes) = bytes.split_at(bytes.len() - CRC_LEN);
-    let stored = u32::from_le_bytes([crc_bytes[0], crc_bytes[1], crc_bytes[2], crc_bytes[3]]);
-    let computed = CRC.checksum(body);
+    let body = &bytes[..bytes.len() - CRC_LEN];
+    let stored = checksum::stored(bytes);
+    let computed = CRC32.checksum(body);
     if stored != computed {
         return Err(WeightsError::CrcMismatch { stored, computed });
     }
@@ -259,7 +274,7 @@ pub(crate) fn encode_body(body: &Body<'_>) -> alloc::vec::Vec<u8> {
             w.blob(blob);
         }
     }
-    let crc = CRC.checksum(&w.0);
+    let crc = CRC32.checksum(&w.0);
     w.0.extend_from_slice(&crc.to_le_bytes());
     w.0
 }

@@ -11,7 +11,7 @@ type Kernel = fn(&[u8], &[f32], &mut [f32]);
 fn kernels() -> Vec<(&'static str, Kernel)> {
     #[allow(unused_mut)]
     let mut kernels: Vec<(&'static str, Kernel)> = vec![("matvec_columns", f32_kernel::matvec_columns), ("portable", f32_kernel::matvec_columns_portable)];
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+    #[cfg(target_arch = "x86_64")]
     if f32_kernel::x86::has_avx512() {
         // SAFETY: AVX-512 was detected.
         kernels.push(("avx512", |c, x, out| unsafe { f32_kernel::x86::matvec_columns_avx512(c, x, out) }));

@@ -5,7 +5,7 @@ cd "$(dirname "$0")/../.."
 cargo test --release -p policy-core --features std
 # The plain no_std build (no alloc) must compile for both cores: no std can creep in.
 for target in thumbv7em-none-eabihf thumbv6m-none-eabi; do
-    CARGO_TARGET_DIR=target/thumb scripts/thumb-cargo "$target" build --release -p policy-core
+    CARGO_TARGET_DIR=target/thumb scripts/cross-cargo "$target" build --release -p policy-core
 done
 scripts/need cargo cargo-fuzz
 # cargo-fuzz needs nightly flags (sanitizers); the stable toolchain accepts them with RUSTC_BOOTSTRAP.

@@ -42,7 +42,9 @@ if run eval --scenario "$out/bad-range.toml" --episodes-per-segment 1 2> "$out/b
 fi
 grep -q "randomize.sphere.radius_m: min 0.04 > max 0.03" "$out/bad-range.err"
 run replay --baseline forward --segment D3 --seed 1 --out "$out/replay-forward"
-run replay --script 0x20,5x8,7x10,0x162 --entry-p 0 --out "$out/replay-climb"
+# The climb is the shipped policy's (closed loop): whether an open-loop script gets over depends on
+# the last bit of the physics (0x20,5x8,7x10,0x162 did on the x86-64-v3 build, not on baseline).
+run replay --segment D3 --seed 1 --out "$out/replay-climb"
 for f in trajectory.csv top_view.png side_view.png actions.png; do
     test -s "$out/replay-forward/$f" && test -s "$out/replay-climb/$f"
 done

@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 scripts/need apt qemu-system-arm
-# Without rustup's Cortex-M targets (no internet for rustup here), scripts/thumb-cargo installs
+# Without rustup's Cortex-M targets (no internet for rustup here), scripts/cross-cargo installs
 # Debian's rustc-web to build core from its library source.
 firmware/build.sh all
 cargo test --release -p firmware-host -- --test-threads 2

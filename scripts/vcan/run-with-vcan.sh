@@ -21,6 +21,8 @@
 #   VCAN_VM_TIMEOUT_S=N    kill the VM after N seconds (default 1800); exit status 124
 #   VCAN_VM_MEMORY_MB=N    guest memory (default 1024)
 #   VCAN_VM_CPUS=N         guest CPUs (default 2)
+#   VCAN_VM_CPU=model      guest CPU model (default qemu64: baseline x86-64 without AVX, so every
+#                          test inside shows the host binaries need no AVX2)
 # Exit status: the command's, or 125 if the VM could not be prepared or gave no status.
 set -euo pipefail
 
@@ -137,7 +139,7 @@ run_in_vm() {
     mkfifo "$job/stderr.fifo"
     cat "$job/stderr.fifo" >&2 &
     timeout --foreground -k 5 "${VCAN_VM_TIMEOUT_S:-1800}" qemu-system-x86_64 \
-        -accel tcg -cpu max -m "${VCAN_VM_MEMORY_MB:-1024}" -smp "${VCAN_VM_CPUS:-2}" \
+        -accel tcg -cpu "${VCAN_VM_CPU:-qemu64}" -m "${VCAN_VM_MEMORY_MB:-1024}" -smp "${VCAN_VM_CPUS:-2}" \
         -display none -monitor none -no-reboot \
         -serial stdio -serial "file:$job/stderr.fifo" -serial "file:$vm_dir/console.log" \
         -kernel "$kernel" -initrd "$vm_dir/initrd.gz" \

@@ -15,7 +15,8 @@ mount -t 9p -o trans=virtio,version=9p2000.L,ro,msize=262144,cache=loose host /h
 mount -t proc proc /host/proc
 mount -t sysfs sys /host/sys
 mount -t devtmpfs dev /host/dev
-mount -t devpts devpts /host/dev/pts 2>/dev/null
+# QEMU -serial pty (the serial runner's tests) needs /dev/pts; devtmpfs has no pts folder.
+mkdir -p /host/dev/pts && mount -t devpts -o ptmxmode=0666 devpts /host/dev/pts
 for dir in /tmp /run /dev/shm; do mount -t tmpfs tmpfs "/host$dir" 2>/dev/null; done
 # Writable shares come as tag=path pairs, comma-separated, mounted at the same path.
 for pair in $(echo "$vcan_rw" | tr ',' ' '); do

@@ -6,12 +6,14 @@
 use std::path::{Path, PathBuf};
 
 use clap::Parser;
-use firmware_host::fixtures::{WeightsOrigin, select_weights};
+use firmware_host::fixtures::{TEST_NETWORK_SEED, WeightsOrigin, select_weights, test_network_file};
+use firmware_host::qemu::{Board, QemuPty, image_path};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::eval::{EpisodeOutcome, run_episode};
 use host_trainer::hil::{HilArgs, HilReport, run_hil};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::PolicyFile;
+use policy_core::weights::weights_id;
 use policy_core::{Precision, TRACK_SPEED_RAD_S};
 use serde_json::{Value, json};
 
@@ -264,4 +266,48 @@ fn realtime_host_runner_over_vcan_reports_latencies() {
     let latencies = report.latencies;
     assert!(latencies.policy.is_some() && latencies.can_command_to_drive.is_some() && latencies.feedback.is_some(), "{latencies:?}");
     record("host_vcan_realtime", summary(&report));
+}
+
+/// The serial runner on a real tty: the int8 link image in QEMU with its UART on a pseudo-terminal,
+/// opened by path like a flashed board's /dev/ttyACM0.
+fn board_on_a_pty() -> QemuPty {
+    let image = image_path(Board::Stm32f405, Precision::Int8, "link");
+    QemuPty::start(&image).unwrap_or_else(|e| panic!("QEMU on a pty: {e}"))
+}
+
+#[test]
+#[ignore = "needs firmware images: scripts/ci/60-hil.sh"]
+fn lockstep_serial_runner_on_a_pseudo_terminal_matches_eval() {
+    let (policy, origin) = image_weights(Precision::Int8);
+    let board = board_on_a_pty();
+    let port = board.port.to_str().unwrap();
+    let mut runs = Vec::new();
+    for seed in SEEDS {
+        let seed = seed.to_string();
+        let report = hil(&["--policy", policy.to_str().unwrap(), "--scenario", SHORT, "--runner", "serial", "--port", port, "--segment", "D3", "--seed", &seed]);
+        assert_same_as_eval(&report, &policy, Some(SHORT));
+        let reported = report.board.as_ref().expect("the serial runner reports its board");
+        let file = std::fs::read(&policy).unwrap();
+        assert_eq!(reported.weights_id, format!("{:#010x}", weights_id(&file)));
+        assert_eq!(reported.port.as_deref(), Some(port));
+        runs.push(json!({"board": reported, "summary": summary(&report)}));
+    }
+    record("serial_pty_lockstep", json!({ "weights": origin.to_string(), "runs": runs }));
+}
+
+/// A board with other weights than --policy is refused before any step, and told how to flash.
+#[test]
+#[ignore = "needs firmware images: scripts/ci/60-hil.sh"]
+fn a_board_running_other_weights_is_refused_with_the_flash_command() {
+    let board = board_on_a_pty();
+    let other = std::env::temp_dir().join(format!("hil-other-weights-{}.postcard", std::process::id()));
+    std::fs::write(&other, test_network_file(Precision::Int8, TEST_NETWORK_SEED + 1).unwrap()).unwrap();
+    let cli = Cli::try_parse_from(["hil", "--policy", other.to_str().unwrap(), "--runner", "serial", "--port", board.port.to_str().unwrap()]).unwrap();
+    let message = run_hil(&cli.hil).err().expect("a board with other weights must be refused").to_string();
+    let (image_policy, _) = image_weights(Precision::Int8);
+    let board_weights = format!("{:#010x}", weights_id(&std::fs::read(&image_policy).unwrap()));
+    for part in [board_weights.as_str(), other.to_str().unwrap(), "CRAWLER_WEIGHTS=", "--features stm32f405,int8 --bin link"] {
+        assert!(message.contains(part), "{part:?} not in: {message}");
+    }
+    record("serial_refusal", json!({ "message": message }));
 }

@@ -16,7 +16,7 @@ fn main() -> ! {
         Ok(policy) => policy,
         Err(_) => panic!("embedded weights rejected"),
     };
-    let mut responder = Responder::new(policy);
+    let mut responder = Responder::new(policy, embedded::identity());
     let mut reader = FrameReader::new();
     let mut reply_frame = [0u8; link::MAX_FRAME_LEN];
     loop {

@@ -86,9 +86,15 @@ pub struct HilArgs {
     pub policy: Option<PathBuf>,
     #[arg(long, value_enum, default_value = "host")]
     pub runner: RunnerKind,
-    /// Firmware board (runner firmware).
+    /// Firmware board (runners firmware and serial).
     #[arg(long, value_enum, default_value = "stm32f405")]
     pub board: BoardArg,
+    /// The flashed board's serial port (runner serial), e.g. /dev/ttyACM0.
+    #[arg(long, required_if_eq("runner", "serial"))]
+    pub port: Option<PathBuf>,
+    /// The serial port's rate (runner serial).
+    #[arg(long, default_value_t = firmware_host::serial::DEFAULT_BAUD)]
+    pub baud: u32,
     /// Firmware link image (default firmware/target/images/<board>-<precision>/link); it must
     /// embed the policy file.
     #[arg(long)]
@@ -151,6 +157,8 @@ pub enum HilError {
     FaultNeedsBus(&'static str),
     #[error("--drives real needs a CAN bus and --mode realtime (real drives do not wait for the simulation)")]
     RealDrivesNeedRealtimeBus,
+    #[error("--runner serial needs the board's serial port (--port /dev/ttyACM0)")]
+    SerialNeedsPort,
     #[error("--{0} acts on the simulated drives: it cannot be used with --drives real")]
     FaultNeedsSimulatedDrives(&'static str),
     #[error("--drop-fraction must be within 0..1, got {0}")]
@@ -250,7 +258,7 @@ pub struct HilReport {
     pub policy: String,
     pub precision: &'static str,
     pub runner: RunnerKind,
-    pub board: Option<&'static str>,
+    pub board: Option<BoardReport>,
     pub bus: String,
     pub protocol: Option<&'static str>,
     pub drives: DriveSide,
@@ -263,6 +271,17 @@ pub struct HilReport {
     pub stop: Option<StopReport>,
     pub realtime: Option<RealtimeStats>,
     pub wall_s: f64,
+}
+
+/// The board a firmware or serial runner ran on, as it reported itself at the handshake.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BoardReport {
+    pub name: &'static str,
+    /// The serial port (runner serial).
+    pub port: Option<String>,
+    pub firmware_version: String,
+    /// The id of the weights it runs: the policy file's (checked before the episode).
+    pub weights_id: String,
 }
 
 /// The command path: straight to the tracks, or over CAN.
@@ -370,9 +389,17 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     let policy = PolicyFile::load(&policy_path)?;
     let mut env = Env::new(scenario)?;
 
-    let mut runner = match args.runner {
-        RunnerKind::Host => PolicyRunner::host(&policy),
-        RunnerKind::Firmware => PolicyRunner::firmware(&policy, args.board.board(), args.firmware_image.as_deref())?,
+    let (mut runner, board_status) = match args.runner {
+        RunnerKind::Host => (PolicyRunner::host(&policy), None),
+        RunnerKind::Firmware => {
+            let (runner, status) = PolicyRunner::firmware(&policy, args.board.board(), args.firmware_image.as_deref())?;
+            (runner, Some(status))
+        }
+        RunnerKind::Serial => {
+            let port = args.port.as_deref().ok_or(HilError::SerialNeedsPort)?;
+            let (runner, status) = PolicyRunner::serial(&policy, args.board.board(), port, args.baud)?;
+            (runner, Some(status))
+        }
     };
     runner.reset()?;
     let mut runner = RunnerThread::spawn(runner);
@@ -513,7 +540,12 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
         Link::Can(can) => can.latencies().clone(),
         Link::Direct(_) => BusLatencies::default(),
     };
-    let board = (args.runner == RunnerKind::Firmware).then(|| args.board.board().name());
+    let board = board_status.map(|status| BoardReport {
+        name: args.board.board().name(),
+        port: args.port.as_ref().filter(|_| args.runner == RunnerKind::Serial).map(|port| port.display().to_string()),
+        firmware_version: status.identity.firmware_version.map(|part| part.to_string()).join("."),
+        weights_id: format!("{:#010x}", status.identity.weights_id),
+    });
     Ok(HilReport {
         policy: policy.path().display().to_string(),
         precision: firmware_host::qemu::precision_name(policy.precision()),

@@ -1,14 +1,16 @@
-//! The policy under test: policy-core in this process, or the firmware in QEMU answering over its
-//! serial link. It runs on its own thread so the simulation can wait for it (lockstep) or keep
-//! going while it thinks (real time).
+//! The policy under test: policy-core in this process, or the firmware answering over its serial
+//! link, in QEMU or on a flashed board's serial port. A board must report the policy file's
+//! weights before it is trusted. The runner has its own thread so the simulation can wait for it
+//! (lockstep) or keep going while it thinks (real time).
 
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, Receiver, Sender};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use firmware_host::client::ClientError;
-use firmware_host::qemu::{Board, QemuError, QemuLink, image_path};
+use firmware_host::client::{BoardStatus, ClientError, LinkClient};
+use firmware_host::qemu::{Board, QemuError, QemuLink, image_path, precision_name};
+use firmware_host::serial::{self, SerialError, SerialPort};
 use policy_core::{Action, Observation};
 
 use crate::eval::Controller;
@@ -29,6 +31,8 @@ pub enum RunnerKind {
     Host,
     /// The firmware image in QEMU, over its serial link.
     Firmware,
+    /// A flashed board on a serial port (`--port`).
+    Serial,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -46,12 +50,29 @@ pub enum RunnerError {
     WrongWeights { image: PathBuf, policy: PathBuf, board: &'static str, precision: &'static str },
     #[error("the {board} firmware is not built in {precision} (its flash is too small for f32 weights)")]
     UnsupportedPrecision { board: &'static str, precision: &'static str },
+    #[error(transparent)]
+    Serial(#[from] SerialError),
+    #[error(
+        "the board runs firmware {version} with weights {board_weights:#010x}, not those of {policy} \
+         ({policy_weights:#010x}): flash them with `cd firmware && CRAWLER_WEIGHTS={policy} cargo --config \
+         .cargo/probe-rs.toml run --release --features {board},{precision} --bin link`",
+        version = .firmware_version.map(|part| part.to_string()).join(".")
+    )]
+    BoardWeights {
+        firmware_version: [u8; 3],
+        board_weights: u32,
+        policy: PathBuf,
+        policy_weights: u32,
+        board: &'static str,
+        precision: &'static str,
+    },
 }
 
 pub enum PolicyRunner {
     /// Boxed: the policy with its state stack (about 1.3 KB) is much larger than a QEMU link.
     Host(Box<TrainedController<'static>>),
     Firmware(QemuLink),
+    Serial(LinkClient<Box<dyn SerialPort>>),
 }
 
 impl PolicyRunner {
@@ -61,9 +82,9 @@ impl PolicyRunner {
 
     /// Starts the board's link image for the policy's precision (`image` overrides where it is
     /// looked for) after checking it embeds exactly the policy file's bytes.
-    pub fn firmware(policy: &PolicyFile, board: Board, image: Option<&Path>) -> Result<Self, RunnerError> {
+    pub fn firmware(policy: &PolicyFile, board: Board, image: Option<&Path>) -> Result<(Self, BoardStatus), RunnerError> {
         let precision = policy.precision();
-        let precision_name = firmware_host::qemu::precision_name(precision);
+        let precision_name = precision_name(precision);
         if !board.precisions().contains(&precision) {
             return Err(RunnerError::UnsupportedPrecision { board: board.name(), precision: precision_name });
         }
@@ -83,9 +104,15 @@ impl PolicyRunner {
             });
         }
         let mut link = QemuLink::start(&image)?;
-        link.client.handshake(HANDSHAKE_ATTEMPTS)?;
-        link.client.set_reply_timeout(FIRMWARE_REPLY_TIMEOUT);
-        Ok(PolicyRunner::Firmware(link))
+        let status = connect(&mut link.client, policy, board)?;
+        Ok((PolicyRunner::Firmware(link), status))
+    }
+
+    /// The board on `port`, once it reports the policy file's weights.
+    pub fn serial(policy: &PolicyFile, board: Board, port: &Path, baud: u32) -> Result<(Self, BoardStatus), RunnerError> {
+        let mut client = serial::open(port, baud)?;
+        let status = connect(&mut client, policy, board)?;
+        Ok((PolicyRunner::Serial(client), status))
     }
 
     /// Empties the state stack for a new episode.
@@ -93,6 +120,7 @@ impl PolicyRunner {
         match self {
             PolicyRunner::Host(controller) => controller.reset(),
             PolicyRunner::Firmware(link) => link.client.reset()?,
+            PolicyRunner::Serial(client) => client.reset()?,
         }
         Ok(())
     }
@@ -101,8 +129,34 @@ impl PolicyRunner {
         match self {
             PolicyRunner::Host(controller) => Ok(controller.act(observation)),
             PolicyRunner::Firmware(link) => Ok(link.client.act(*observation)?),
+            PolicyRunner::Serial(client) => Ok(client.act(*observation)?),
         }
     }
+}
+
+/// Handshakes with a board, checks it runs the policy file's weights, then allows a decision the
+/// firmware's reply time.
+fn connect<S: std::io::Read + std::io::Write>(client: &mut LinkClient<S>, policy: &PolicyFile, board: Board) -> Result<BoardStatus, RunnerError> {
+    let status = client.handshake(HANDSHAKE_ATTEMPTS)?;
+    check_board(&status, policy, board)?;
+    client.set_reply_timeout(FIRMWARE_REPLY_TIMEOUT);
+    Ok(status)
+}
+
+/// A board is trusted only with the policy file's weights.
+fn check_board(status: &BoardStatus, policy: &PolicyFile, board: Board) -> Result<(), RunnerError> {
+    if status.identity.weights_id == policy.weights_id() {
+        return Ok(());
+    }
+    Err(RunnerError::BoardWeights {
+        firmware_version: status.identity.firmware_version,
+        board_weights: status.identity.weights_id,
+        // Absolute: the flash command runs in firmware/.
+        policy: std::fs::canonicalize(policy.path()).unwrap_or_else(|_| policy.path().to_path_buf()),
+        policy_weights: policy.weights_id(),
+        board: board.name(),
+        precision: precision_name(policy.precision()),
+    })
 }
 
 fn contains(haystack: &[u8], needle: &[u8]) -> bool {

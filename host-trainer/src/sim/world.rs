@@ -169,10 +169,6 @@ impl SimWorld {
             .fold(0.0, f32::max)
     }
 
-    pub fn sphere_linvel_m_s(&self) -> Vector {
-        self.physics.bodies[self.sphere].linvel()
-    }
-
     /// Current sprocket speeds (after the motor lag).
     pub fn drive(&self) -> DriveState {
         self.drive
