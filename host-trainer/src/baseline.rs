@@ -5,7 +5,7 @@ use policy_core::{Action, N_ACTIONS, Observation};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::eval::Controller;
+use crate::controller::Controller;
 
 /// The baselines the CLI offers.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

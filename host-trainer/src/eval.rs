@@ -1,34 +1,17 @@
 //! Evaluation: many seeded episodes per segment, run in parallel, any action picker.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use policy_core::{Action, Observation};
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::baseline::Baseline;
+use crate::controller::{Controller, ControllerFactory};
 use crate::env::{EndReason, Env, EnvError, Segment, Start};
+use crate::page::replay::EpisodeView;
 use crate::randomize::Draw;
+use crate::record::record_episode;
 use crate::scenario::{Scenario, ScenarioError};
-
-/// Anything that picks actions: baselines, scripts, trained policies.
-pub trait Controller: Send {
-    /// Called before each episode.
-    fn reset(&mut self);
-    fn act(&mut self, observation: &Observation) -> Action;
-}
-
-impl<C: Controller + ?Sized> Controller for Box<C> {
-    fn reset(&mut self) {
-        (**self).reset()
-    }
-    fn act(&mut self, observation: &Observation) -> Action {
-        (**self).act(observation)
-    }
-}
-
-/// Builds the controller for one episode from its segment and seed.
-pub type ControllerFactory<'a> = dyn Fn(Segment, u64) -> Box<dyn Controller + 'a> + Sync + 'a;
 
 /// How one episode went.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -185,6 +168,10 @@ pub struct EvalArgs {
     /// Where to write the JSON report.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// A summary page (rates, outcomes against p) and beside it, as FILE-replays.html, the 3D
+    /// replays of each segment's first episode over the sphere and first failure.
+    #[arg(long)]
+    pub html: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -237,6 +224,88 @@ pub fn run(args: &EvalArgs) -> Result<(), EvalError> {
     if let Some(path) = &args.json {
         write_json(path, &report).map_err(|source| EvalError::Write { path: path.display().to_string(), source })?;
     }
+    if let Some(path) = &args.html {
+        let title = format!("{} on {}", controller_name(args), args.scenario.as_deref().map_or_else(|| "the default scenario".to_string(), |p| p.display().to_string()));
+        let subtitle = format!("{} episodes per segment, base seed {}", args.episodes_per_segment, args.seed);
+        write_pages(path, &scenario, &factory, &report, &title, &subtitle)?;
+    }
     print!("{}", report.table());
     Ok(())
+}
+
+fn controller_name(args: &EvalArgs) -> String {
+    match (args.baseline, &args.policy) {
+        (Some(baseline), _) => format!("{baseline:?} baseline"),
+        (None, Some(path)) => format!("policy {}", path.display()),
+        (None, None) => format!("shipped policy ({})", if args.int8 { "int8" } else { "f32" }),
+    }
+}
+
+/// Bins of p in the summary page's rate plot.
+const PAGE_P_BINS: u32 = 20;
+
+/// The summary page and its replays page: each segment's first episode that went over and
+/// first that did not reach the goal, recorded again from their seeds (episodes are deterministic).
+fn write_pages(path: &Path, scenario: &Scenario, factory: &ControllerFactory<'_>, report: &EvalReport, title: &str, subtitle: &str) -> Result<(), EvalError> {
+    #[derive(Serialize)]
+    struct EvalPage<'a> {
+        title: &'a str,
+        subtitle: &'a str,
+        segments: &'a [SegmentReport],
+        segment_ranges_m: std::collections::BTreeMap<&'static str, (f32, f32)>,
+        episodes: Vec<EpisodeDot>,
+        half_width_m: f32,
+        p_bins: u32,
+        max_steps: u32,
+        replays: Vec<ReplayLink>,
+    }
+    #[derive(Serialize)]
+    struct EpisodeDot {
+        entry_p_m: f32,
+        steps: u32,
+        reached_goal: bool,
+        went_over: bool,
+    }
+    #[derive(Serialize)]
+    struct ReplayLink {
+        segment: String,
+        label: String,
+        href: String,
+        outcome_class: &'static str,
+    }
+    let write_error = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| EvalError::Write { path, source }
+    };
+    let replays_path = path.with_file_name(format!("{}-replays.html", path.file_stem().map_or_else(|| "eval".into(), |s| s.to_string_lossy())));
+    let replays_name = replays_path.file_name().map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let mut env = Env::new(scenario.clone())?;
+    let (mut views, mut links) = (Vec::new(), Vec::new());
+    for segment in Segment::ALL {
+        let mine: Vec<(usize, &EpisodeOutcome)> = report.episodes.iter().filter(|o| o.segment == segment).enumerate().collect();
+        let over = mine.iter().find(|(_, o)| o.reached_goal() && o.went_over);
+        let failed = mine.iter().find(|(_, o)| !o.reached_goal());
+        for (&(index, outcome), what) in over.iter().map(|o| (*o, "over")).chain(failed.iter().map(|o| (*o, "failed"))) {
+            let mut controller = factory(segment, outcome.seed);
+            let frames = record_episode(&mut env, controller.as_mut(), outcome.seed, Start::Segment(segment));
+            let id = format!("{segment}-{index}");
+            let view = EpisodeView::new(id.clone(), format!("{title}: {segment} episode {index}, p = {:+.3} m", outcome.entry_p_m), env.episode_scenario(), &frames);
+            links.push(ReplayLink { segment: segment.to_string(), label: format!("#{index} ({what})"), href: format!("{replays_name}#{id}"), outcome_class: view.outcome_class });
+            views.push(view);
+        }
+    }
+    crate::page::replay::write(&replays_path, &views).map_err(write_error(&replays_path))?;
+    let belly_width_m = scenario.robot.belly_width_m;
+    let data = EvalPage {
+        title,
+        subtitle,
+        segments: &report.segments,
+        segment_ranges_m: Segment::ALL.iter().map(|s| (s.name(), s.range_m(belly_width_m))).collect(),
+        episodes: report.episodes.iter().map(|o| EpisodeDot { entry_p_m: o.entry_p_m, steps: o.steps, reached_goal: o.reached_goal(), went_over: o.went_over }).collect(),
+        half_width_m: belly_width_m / 2.0,
+        p_bins: PAGE_P_BINS,
+        max_steps: scenario.task.max_steps,
+        replays: links,
+    };
+    crate::page::write(path, &crate::page::render(crate::page::Page::Eval, title, &data, None)).map_err(write_error(path))
 }

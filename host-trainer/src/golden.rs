@@ -7,7 +7,8 @@ use policy_core::golden::{GoldenSource, Recorder};
 use policy_core::{Action, Observation};
 
 use crate::env::{Env, Segment, Start};
-use crate::eval::{Controller, episode_seed, run_episode};
+use crate::controller::Controller;
+use crate::eval::{episode_seed, run_episode};
 use crate::scenario::Scenario;
 use crate::trained::default_policy_path;
 

@@ -2,12 +2,16 @@
 
 pub mod baseline;
 pub mod bench;
+pub mod controller;
 pub mod dqn;
 pub mod env;
 pub mod eval;
 pub mod golden;
 pub mod hil;
+pub mod page;
+pub mod picture;
 pub mod quantise;
+pub mod record;
 pub mod randomize;
 pub mod replay;
 pub mod robustness;

@@ -1,55 +1,29 @@
-//! `replay`: one episode written out as a trajectory CSV and pictures a person looks at: the
+//! `replay`: an episode written out as a trajectory CSV and pictures a person looks at: the
 //! top view and side view of the robot and sphere at key frames (like the paper's Figs. 3 and
-//! 5) and the action timeline (like Fig. 6).
+//! 5), the action timeline (like Fig. 6), and an interactive 3D page of one or more episodes.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use plotters::coord::types::RangedCoordf32;
 use plotters::prelude::*;
-use policy_core::{Action, N_ACTIONS, Observation};
+use policy_core::N_ACTIONS;
 use rapier3d::glamx::Quat;
 use rapier3d::math::Vector;
 
 use crate::baseline::{Baseline, OpenLoop, ScriptError};
 use crate::env::{Env, EnvError, Info, Segment, Start};
-use crate::eval::{Controller, load_scenario};
+use crate::controller::Controller;
+use crate::eval::load_scenario;
+use crate::page::replay::EpisodeView;
+use crate::record::{Frame, record_episode};
 use crate::scenario::{Scenario, ScenarioError};
+use crate::sim::geometry;
 
-/// Fonts tried for the pictures' labels (Debian: fonts-dejavu-core).
-const FONT_PATHS: [&str; 2] = ["/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf", "/usr/share/fonts/dejavu/DejaVuSans.ttf"];
 /// Robot outlines drawn in the top and side views.
 const KEY_FRAMES: usize = 7;
 /// Pixels per metre of the top and side views.
 const PIXELS_PER_M: f32 = 1400.0;
-
-/// The state at one control step and the action taken from it (`None` at the end).
-#[derive(Debug, Clone, Copy)]
-pub struct Frame {
-    pub observation: Observation,
-    pub info: Info,
-    pub action: Option<Action>,
-    pub reward: f32,
-}
-
-/// Runs one episode and keeps every control step's state.
-pub fn record_episode(env: &mut Env, controller: &mut dyn Controller, seed: u64, start: Start) -> Vec<Frame> {
-    controller.reset();
-    let mut observation = env.reset(seed, start);
-    let mut frames = vec![Frame { observation, info: env.info(), action: None, reward: 0.0 }];
-    loop {
-        let action = controller.act(&observation);
-        if let Some(last) = frames.last_mut() {
-            last.action = Some(action);
-        }
-        let result = env.step(action);
-        observation = result.observation;
-        frames.push(Frame { observation, info: result.info, action: None, reward: result.reward });
-        if result.done {
-            return frames;
-        }
-    }
-}
 
 /// The trajectory as CSV: time, robot pose and velocities (observation order), sphere
 /// position, the action taken from that state, drive speeds and the reward received on arrival.
@@ -75,6 +49,7 @@ pub fn trajectory_csv(frames: &[Frame]) -> String {
 }
 
 #[derive(Debug, Clone, clap::Args)]
+#[command(group = clap::ArgGroup::new("output").required(true).multiple(true).args(["out", "html"]))]
 pub struct ReplayArgs {
     /// Without --baseline, --script or --policy: the shipped trained policy.
     #[arg(long, value_enum, conflicts_with = "policy")]
@@ -88,19 +63,25 @@ pub struct ReplayArgs {
     /// Open-loop action script instead of a baseline, e.g. "3x20,7x150".
     #[arg(long, conflicts_with = "baseline")]
     pub script: Option<String>,
-    #[arg(long, default_value = "D3")]
-    pub segment: Segment,
+    /// Segment of the sphere's entry point, or a list (D1,D3,D5): one episode each.
+    #[arg(long, value_delimiter = ',', default_value = "D3")]
+    pub segment: Vec<Segment>,
     /// Seed of the reset (draws p in the segment) and of the random baseline.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Use this p [m] instead of drawing one from the segment.
     #[arg(long)]
     pub entry_p: Option<f32>,
+    /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
-    /// Output folder for trajectory.csv, top_view.png, side_view.png, actions.png.
+    /// Output folder for trajectory.csv, top_view.png, side_view.png, actions.png (one folder
+    /// per segment inside it when several are listed).
     #[arg(long)]
-    pub out: PathBuf,
+    pub out: Option<PathBuf>,
+    /// One self-contained HTML page with every episode in 3D: orbit camera, play, timeline.
+    #[arg(long)]
+    pub html: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -115,8 +96,8 @@ pub enum ReplayError {
     Policy(#[from] crate::trained::TrainedPolicyError),
     #[error("cannot write {path}: {source}")]
     Write { path: String, source: std::io::Error },
-    #[error("no font for the picture labels: install fonts-dejavu-core (looked for {0:?})")]
-    NoFont(Vec<&'static str>),
+    #[error(transparent)]
+    NoFont(#[from] crate::picture::NoFont),
     #[error("drawing {path} failed: {message}")]
     Draw { path: String, message: String },
 }
@@ -134,25 +115,44 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
             (Box::new(file.controller()), name)
         }
     };
-    let start = args.entry_p.map_or(Start::Segment(args.segment), Start::EntryP);
-    let frames = record_episode(&mut env, controller.as_mut(), args.seed, start);
-    let title = format!("{name}, {}, p = {:+.3} m", args.segment, env.entry_p_m());
-    write_replay(&args.out, env.episode_scenario(), &frames, &title)?;
+    let mut views = Vec::new();
+    for &segment in &args.segment {
+        let start = args.entry_p.map_or(Start::Segment(segment), Start::EntryP);
+        let frames = record_episode(&mut env, controller.as_mut(), args.seed, start);
+        let title = format!("{name}, {segment}, p = {:+.3} m", env.entry_p_m());
+        if let Some(out) = &args.out {
+            let dir = if args.segment.len() > 1 { out.join(segment.to_string()) } else { out.clone() };
+            write_episode_files(&dir, &env, &frames, &title)?;
+        }
+        let last = frames.last().map(|f| f.info);
+        println!(
+            "{segment}: p = {:+.4} m, {} steps, end {}, went over {}",
+            env.entry_p_m(),
+            last.map_or(0, |i| i.step),
+            last.and_then(|i| i.end).map_or("none (still running)", |end| end.name()),
+            last.is_some_and(|i| i.went_over),
+        );
+        views.push(EpisodeView::new(segment.to_string(), title, env.episode_scenario(), &frames));
+    }
+    if let Some(path) = &args.html {
+        crate::page::replay::write(path, &views).map_err(|source| ReplayError::Write { path: path.display().to_string(), source })?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(out) = &args.out {
+        println!("wrote {}", out.display());
+    }
+    Ok(())
+}
+
+/// The pictures and CSV of one episode, and its drawn world (draw.json) when it was randomised.
+fn write_episode_files(dir: &Path, env: &Env, frames: &[Frame], title: &str) -> Result<(), ReplayError> {
+    write_replay(dir, env.episode_scenario(), frames, title)?;
     if let Some(draw) = env.draw() {
-        let path = args.out.join("draw.json");
+        let path = dir.join("draw.json");
         crate::eval::write_json(&path, draw).map_err(|source| ReplayError::Write { path: path.display().to_string(), source })?;
         let values: Vec<String> = draw.values.iter().map(|(k, v)| format!("{k} = {v:.4}")).collect();
         println!("drawn world: {}, command latency {} steps", values.join(", "), draw.command_latency_steps);
     }
-    let last = frames.last().map(|f| f.info);
-    println!(
-        "p = {:+.4} m, {} steps, end {}, went over {}; wrote {}",
-        env.entry_p_m(),
-        last.map_or(0, |i| i.step),
-        last.and_then(|i| i.end).map_or("none (still running)", |end| end.name()),
-        last.is_some_and(|i| i.went_over),
-        args.out.display()
-    );
     Ok(())
 }
 
@@ -161,18 +161,11 @@ pub fn write_replay(dir: &Path, scenario: &Scenario, frames: &[Frame], title: &s
     std::fs::create_dir_all(dir).map_err(|source| ReplayError::Write { path: dir.display().to_string(), source })?;
     let csv_path = dir.join("trajectory.csv");
     std::fs::write(&csv_path, trajectory_csv(frames)).map_err(|source| ReplayError::Write { path: csv_path.display().to_string(), source })?;
-    register_font()?;
+    crate::picture::register_font()?;
     let outline = RobotOutline::new(scenario);
     draw_view(&dir.join("top_view.png"), scenario, frames, &outline, View::Top, title)?;
     draw_view(&dir.join("side_view.png"), scenario, frames, &outline, View::Side, title)?;
     draw_actions(&dir.join("actions.png"), frames, title)
-}
-
-fn register_font() -> Result<(), ReplayError> {
-    let bytes = FONT_PATHS.iter().find_map(|p| std::fs::read(p).ok()).ok_or(ReplayError::NoFont(FONT_PATHS.to_vec()))?;
-    // plotters keeps registered fonts for the whole process.
-    let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-    plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| ReplayError::NoFont(FONT_PATHS.to_vec()))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -197,16 +190,7 @@ impl RobotOutline {
         let (hl, hw) = (r.track_length_m / 2.0, r.total_width_m() / 2.0);
         let bottom = -r.origin_height_m;
         let footprint = [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw), (hl, hw)].iter().map(|&(x, y)| Vector::new(x, y, bottom)).collect();
-        let rad = r.sprocket_radius_m;
-        let axle_x = hl - rad;
-        let axle_z = bottom + rad;
-        let mut side = Vec::new();
-        for (cx, a0) in [(axle_x, -std::f32::consts::FRAC_PI_2), (-axle_x, std::f32::consts::FRAC_PI_2)] {
-            for i in 0..=12 {
-                let a = a0 + std::f32::consts::PI * i as f32 / 12.0;
-                side.push(Vector::new(cx + rad * a.cos(), 0.0, axle_z + rad * a.sin()));
-            }
-        }
+        let mut side: Vec<Vector> = geometry::track_profile_xz(r).into_iter().map(|[x, z]| Vector::new(x, 0.0, z)).collect();
         side.push(side[0]);
         let (bl, b0, b1) = (r.belly_length_m / 2.0, bottom + r.belly_gap_m, bottom + r.body_height_m);
         let body = [(bl, b0), (bl, b1), (-bl, b1), (-bl, b0), (bl, b0)].iter().map(|&(x, z)| Vector::new(x, 0.0, z)).collect();
@@ -285,34 +269,52 @@ fn draw_view(path: &Path, scenario: &Scenario, frames: &[Frame], outline: &Robot
     let y_name = if view == View::Top { "Y [m]" } else { "Z [m]" };
     chart.configure_mesh().x_desc("X [m]").y_desc(y_name).light_line_style(WHITE).draw().map_err(|e| draw_error(path, e))?;
     draw_reference_lines(&mut chart, view, goal_x, (x0, x1), (y0, y1)).map_err(|e| draw_error(path, e))?;
-    chart.draw_series(LineSeries::new(track, BLUE.mix(0.4))).map_err(|e| draw_error(path, e))?;
-    chart.draw_series(LineSeries::new(sphere_track, GREEN.mix(0.5))).map_err(|e| draw_error(path, e))?;
+    let legend_line = |color: RGBAColor| move |(x, y): (i32, i32)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2));
+    chart.draw_series(LineSeries::new(track, BLUE.mix(0.4))).map_err(|e| draw_error(path, e))?.label("robot path").legend(legend_line(BLUE.mix(0.4)));
+    chart.draw_series(LineSeries::new(sphere_track, GREEN.mix(0.5))).map_err(|e| draw_error(path, e))?.label("sphere path").legend(legend_line(GREEN.mix(0.5)));
     for (n, (shape_set, &k)) in shapes.iter().zip(&keys).enumerate() {
         let shade = 0.25 + 0.75 * n as f64 / (keys.len().max(2) - 1) as f64;
         let (robot_shapes, sphere) = shape_set.split_at(shape_set.len() - 1);
-        for poly in robot_shapes {
-            chart.draw_series(LineSeries::new(poly.clone(), BLUE.mix(shade).stroke_width(2))).map_err(|e| draw_error(path, e))?;
+        for (i, poly) in robot_shapes.iter().enumerate() {
+            let series = chart.draw_series(LineSeries::new(poly.clone(), BLUE.mix(shade).stroke_width(2))).map_err(|e| draw_error(path, e))?;
+            if n + 1 == shapes.len() && i == 0 {
+                series.label("robot at key steps t (darker: later)").legend(legend_line(BLUE.to_rgba()));
+            }
         }
         chart.draw_series(std::iter::once(Polygon::new(sphere[0].clone(), GREEN.mix(0.25 * shade)))).map_err(|e| draw_error(path, e))?;
-        chart.draw_series(LineSeries::new(sphere[0].clone(), GREEN.mix(shade).stroke_width(2))).map_err(|e| draw_error(path, e))?;
+        let series = chart.draw_series(LineSeries::new(sphere[0].clone(), GREEN.mix(shade).stroke_width(2))).map_err(|e| draw_error(path, e))?;
+        if n + 1 == shapes.len() {
+            series.label("sphere at the same steps").legend(legend_line(GREEN.to_rgba()));
+        }
         let (lx, ly) = project(view, Vector::from_array(frames[k].info.robot.position_m));
         chart
             .draw_series(std::iter::once(Text::new(format!("t={}", frames[k].info.step), (lx, ly), ("sans-serif", 14))))
             .map_err(|e| draw_error(path, e))?;
     }
+    draw_legend(&mut chart).map_err(|e| draw_error(path, e))?;
     root.present().map_err(|e| draw_error(path, e))
 }
 
-fn draw_reference_lines(
-    chart: &mut ChartContext<'_, BitMapBackend<'_>, Cartesian2d<RangedCoordf32, RangedCoordf32>>,
-    view: View,
-    goal_x: f32,
-    (x0, x1): (f32, f32),
-    (y0, y1): (f32, f32),
-) -> Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>> {
-    chart.draw_series(LineSeries::new([(goal_x, y0), (goal_x, y1)], RED.stroke_width(2)))?;
+type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf32, RangedCoordf32>>;
+type DrawResult = Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
+
+fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(150, 150, 150))
+        .label_font(("sans-serif", 13))
+        .draw()
+}
+
+fn draw_reference_lines(chart: &mut Chart<'_, '_>, view: View, goal_x: f32, (x0, x1): (f32, f32), (y0, y1): (f32, f32)) -> DrawResult {
+    chart
+        .draw_series(LineSeries::new([(goal_x, y0), (goal_x, y1)], RED.stroke_width(2)))?
+        .label("goal line")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED.stroke_width(2)));
     if view == View::Side {
-        chart.draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], BLACK.stroke_width(1)))?;
+        chart.draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], BLACK.stroke_width(1)))?.label("ground").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     }
     Ok(())
 }
@@ -331,14 +333,19 @@ fn draw_actions(path: &Path, frames: &[Frame], title: &str) -> Result<(), Replay
         .map_err(|e| draw_error(path, e))?;
     chart
         .configure_mesh()
-        .x_desc("step")
-        .y_desc("action")
+        .x_desc("control step")
+        .y_desc("action number (ACTION_TABLE)")
         .y_labels(N_ACTIONS)
         .y_label_formatter(&|v| format!("{:.0}", v))
         .draw()
         .map_err(|e| draw_error(path, e))?;
     // A staircase: each action holds for one control step.
     let stairs: Vec<(f32, f32)> = steps.iter().flat_map(|&(s, a)| [(s as f32, a as f32), (s as f32 + 1.0, a as f32)]).collect();
-    chart.draw_series(LineSeries::new(stairs, BLUE.stroke_width(2))).map_err(|e| draw_error(path, e))?;
+    chart
+        .draw_series(LineSeries::new(stairs, BLUE.stroke_width(2)))
+        .map_err(|e| draw_error(path, e))?
+        .label("action taken at each control step (0: both tracks forward)")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    draw_legend(&mut chart).map_err(|e| draw_error(path, e))?;
     root.present().map_err(|e| draw_error(path, e))
 }

@@ -10,7 +10,8 @@ use std::path::PathBuf;
 use serde::Serialize;
 
 use crate::env::Segment;
-use crate::eval::{ControllerFactory, EvalReport, load_scenario_or, run_episodes, write_json};
+use crate::controller::ControllerFactory;
+use crate::eval::{EvalReport, load_scenario_or, run_episodes, write_json};
 use crate::randomize::Randomization;
 use crate::scenario::Scenario;
 

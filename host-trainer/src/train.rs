@@ -44,6 +44,10 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Keep a training page (reward curve, held-out success rate) in each run's folder up to
+    /// date while it trains: OUT/training.html (OUT/seed-N/, OUT/D1/ ... with --seeds or a list).
+    #[arg(long)]
+    pub html: bool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -134,7 +138,7 @@ pub fn run(args: &TrainArgs) -> Result<(), TrainCommandError> {
 }
 
 fn train_one(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario, segments: Vec<Segment>, dir: PathBuf) -> Result<RunSummary, TrainCommandError> {
-    let spec = TrainSpec { config: config.clone(), scenario: scenario.clone(), segments: segments.clone(), dir: dir.clone(), resume: args.resume, show_progress: !args.quiet };
+    let spec = TrainSpec { config: config.clone(), scenario: scenario.clone(), segments: segments.clone(), dir: dir.clone(), resume: args.resume, show_progress: !args.quiet, live_page: args.html };
     let mut trainer = Trainer::new(spec)?;
     let outcome = trainer.run(None)?;
     let mut env = Env::new(scenario.clone())?;

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use policy_core::{Action, Network, Observation, Policy, Precision, STACK_LEN, WeightsError};
 
 use crate::env::Segment;
-use crate::eval::Controller;
+use crate::controller::Controller;
 
 /// The shipped all-segment policy (f32): the default of `eval`, `replay` and the demos.
 pub const DEFAULT_POLICY_F32: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default.postcard");

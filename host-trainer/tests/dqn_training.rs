@@ -3,9 +3,10 @@
 use std::path::PathBuf;
 
 use host_trainer::baseline::RandomController;
-use host_trainer::dqn::{DqnConfig, TrainSpec, Trainer};
+use host_trainer::dqn::{DqnConfig, TRAINING_PAGE, TrainSpec, Trainer};
 use host_trainer::env::{Env, Segment, Start};
-use host_trainer::eval::{Controller, episode_seed, run_episode};
+use host_trainer::controller::Controller;
+use host_trainer::eval::{episode_seed, run_episode};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::TrainedController;
 use policy_core::mirror::ENTRY_P_FIELD;
@@ -34,7 +35,7 @@ fn small_config(episodes: u64) -> DqnConfig {
 }
 
 fn spec(config: DqnConfig, dir: PathBuf, resume: bool) -> TrainSpec {
-    TrainSpec { config, scenario: Scenario::default(), segments: vec![Segment::D3], dir, resume, show_progress: false }
+    TrainSpec { config, scenario: Scenario::default(), segments: vec![Segment::D3], dir, resume, show_progress: false, live_page: false }
 }
 
 /// Mean return and goal rate over `starts` unseen starts of every segment.
@@ -58,7 +59,7 @@ fn a_short_run_on_randomised_worlds_beats_the_random_policy() {
     let dir = scratch_dir("learns");
     let config = DqnConfig { episodes: 320, randomize_ramp_episodes: 160, epsilon_decay_episodes: 160, select_every_episodes: 0, ..DqnConfig::default() };
     let scenario = Scenario::randomized();
-    let spec = TrainSpec { config, scenario: scenario.clone(), segments: Segment::ALL.to_vec(), dir: dir.clone(), resume: false, show_progress: false };
+    let spec = TrainSpec { config, scenario: scenario.clone(), segments: Segment::ALL.to_vec(), dir: dir.clone(), resume: false, show_progress: false, live_page: true };
     let outcome = Trainer::new(spec).unwrap().run(None).unwrap();
     let steps = outcome.env_steps;
     assert!(outcome.updates as f64 >= 0.2 * steps as f64, "learning ran: {} updates in {steps} steps", outcome.updates);
@@ -89,14 +90,21 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     {
         // Stopped at the end of the round in which the fifth episode finished, with episodes still
         // running in some worlds; the process state is dropped, only the files remain.
-        let mut first = Trainer::new(spec(small_config(16), resumed_dir.clone(), false)).unwrap();
+        let mut first = Trainer::new(TrainSpec { live_page: true, ..spec(small_config(16), resumed_dir.clone(), false) }).unwrap();
         first.run(Some(5)).unwrap();
         stopped_at = first.episode();
     }
     assert!((5..16).contains(&stopped_at), "stopped mid-run, after {stopped_at} episodes");
-    let mut second = Trainer::new(spec(small_config(16), resumed_dir.clone(), true)).unwrap();
+    // What a person watching the run sees: metrics.csv so far, and a page that reloads itself.
+    let rows = |dir: &std::path::Path| std::fs::read_to_string(dir.join("metrics.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows(&resumed_dir), stopped_at as usize, "metrics.csv holds every finished episode");
+    let page = std::fs::read_to_string(resumed_dir.join(TRAINING_PAGE)).unwrap();
+    assert!(page.contains("http-equiv=\"refresh\""), "an unfinished run's page reloads itself");
+    let mut second = Trainer::new(TrainSpec { live_page: true, ..spec(small_config(16), resumed_dir.clone(), true) }).unwrap();
     assert_eq!(second.episode(), stopped_at, "resumes where the checkpoint was taken");
     let resumed = second.run(None).unwrap();
+    assert_eq!(rows(&resumed_dir), 16, "the resumed run goes on appending, each episode once");
+    assert!(!std::fs::read_to_string(resumed_dir.join(TRAINING_PAGE)).unwrap().contains("http-equiv"), "a finished run's page stays put");
 
     assert_eq!(resumed.records.len(), straight.records.len());
     for (a, b) in straight.records.iter().zip(&resumed.records) {

@@ -4,7 +4,8 @@
 
 use host_trainer::baseline::OpenLoop;
 use host_trainer::env::{Env, Segment, Start};
-use host_trainer::eval::{Controller, EpisodeOutcome, run_episode};
+use host_trainer::controller::Controller;
+use host_trainer::eval::{EpisodeOutcome, run_episode};
 use host_trainer::scenario::Scenario;
 
 /// PROBE_SCENARIO's scenario, else the default one.

@@ -106,7 +106,7 @@ pub fn write_run(dir: &Path, env: &mut Env, config: &DqnConfig, segments: &[Segm
     let f32_net = Network::from_bytes(&f32_bytes).map_err(ExportError::Weights)?;
     let calibration = calibration_inputs(env, &f32_net, segments, config.seed)?;
     let files = write_policy_files(dir, &outcome.network, &calibration)?;
-    let csv = dir.join("metrics.csv");
+    let csv = dir.join(metrics::METRICS_FILE);
     metrics::write_csv(&csv, &outcome.records).map_err(io(&csv))?;
     metrics::plot_rewards(&dir.join("reward.png"), &outcome.records)?;
     let (last100_mean_return, last100_goal_rate) = recent_summary(&outcome.records);

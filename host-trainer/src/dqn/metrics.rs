@@ -1,7 +1,7 @@
 //! Per-episode training records: metrics.csv and the reward plot (the paper's Fig. 4).
 
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -41,11 +41,18 @@ pub struct SelectionRecord {
     pub all_segments: f32,
 }
 
+/// The per-episode table in a run's folder.
+pub const METRICS_FILE: &str = "metrics.csv";
 const CSV_HEADER: &str = "episode,segment,entry_p_m,steps,return,reached_goal,went_over,end_reason,epsilon,mean_loss,env_steps,updates,wall_s";
 
 pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> std::io::Result<()> {
     let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(out, "{CSV_HEADER}")?;
+    write_rows(&mut out, records)?;
+    out.flush()
+}
+
+fn write_rows(out: &mut impl Write, records: &[EpisodeRecord]) -> std::io::Result<()> {
     for r in records {
         writeln!(
             out,
@@ -53,8 +60,69 @@ pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> std::io::Result<()> 
             r.episode, r.segment, r.entry_p_m, r.steps, r.episode_return, r.reached_goal, r.went_over, r.end_reason, r.epsilon, r.mean_loss, r.env_steps, r.updates, r.wall_s
         )?;
     }
-    out.flush()
+    Ok(())
 }
+
+/// metrics.csv as a run goes: the records so far, then each later record appended.
+#[derive(Debug)]
+pub struct MetricsLog {
+    path: PathBuf,
+    written: usize,
+}
+
+impl MetricsLog {
+    /// Writes the header and `records` (a resumed run's records) to `path`.
+    pub fn start(path: PathBuf, records: &[EpisodeRecord]) -> std::io::Result<Self> {
+        write_csv(&path, records)?;
+        Ok(Self { path, written: records.len() })
+    }
+
+    /// Appends the records not written yet.
+    pub fn append(&mut self, records: &[EpisodeRecord]) -> std::io::Result<()> {
+        let mut out = std::io::BufWriter::new(std::fs::OpenOptions::new().append(true).open(&self.path)?);
+        write_rows(&mut out, &records[self.written.min(records.len())..])?;
+        out.flush()?;
+        self.written = records.len();
+        Ok(())
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+/// The training page (`train --html`): the reward curve and the held-out success rate so far.
+pub fn write_training_page(path: &Path, title: &str, records: &[EpisodeRecord], selections: &[SelectionRecord], total_episodes: u64, running: bool) -> std::io::Result<()> {
+    #[derive(Serialize)]
+    struct TrainingPage<'a> {
+        title: &'a str,
+        running: bool,
+        total_episodes: u64,
+        env_steps: u64,
+        wall_s: f64,
+        moving_average_episodes: usize,
+        returns: Vec<f32>,
+        reached: Vec<bool>,
+        selections: &'a [SelectionRecord],
+    }
+    let last = records.last();
+    let data = TrainingPage {
+        title,
+        running,
+        total_episodes,
+        env_steps: last.map_or(0, |r| r.env_steps),
+        wall_s: last.map_or(0.0, |r| r.wall_s),
+        moving_average_episodes: MOVING_AVERAGE_EPISODES,
+        returns: records.iter().map(|r| r.episode_return).collect(),
+        reached: records.iter().map(|r| r.reached_goal).collect(),
+        selections,
+    };
+    let reload_s = running.then_some(LIVE_PAGE_RELOAD_S);
+    crate::page::write(path, &crate::page::render(crate::page::Page::Training, title, &data, reload_s))
+}
+
+/// How often the browser reloads a running training page.
+const LIVE_PAGE_RELOAD_S: u32 = 15;
 
 /// Trailing mean over the last `window` values at every index.
 pub fn moving_average(values: &[f32], window: usize) -> Vec<f32> {
@@ -90,26 +158,50 @@ pub struct PlotError {
 }
 
 /// Per-episode reward (light blue) and its 100-episode moving average (blue), like Fig. 4: x is
-/// the episode, y the reward clipped to -200..200 with a grey line every 50. plotters is built
-/// without a font backend (none ships on a clean machine), so the picture has no text.
+/// the episode, y the reward clipped to -200..200; a title, labelled axes with ticks and a legend.
 pub fn plot_rewards(path: &Path, records: &[EpisodeRecord]) -> Result<(), PlotError> {
     let err = |e: &dyn std::fmt::Display| PlotError { path: path.display().to_string(), message: e.to_string() };
+    crate::picture::register_font().map_err(|e| err(&e))?;
     let returns: Vec<f32> = records.iter().map(|r| r.episode_return).collect();
     let average = moving_average(&returns, MOVING_AVERAGE_EPISODES);
     let root = BitMapBackend::new(path, (960, 540)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let episodes = records.len().max(1) as f64;
     let (low, high) = PLOT_REWARD_RANGE;
-    let mut chart = ChartBuilder::on(&root).margin(16).build_cartesian_2d(0f64..episodes, low..high).map_err(|e| err(&e))?;
-    let grey = RGBColor(200, 200, 200);
-    let grid = (0..=8).map(|k| low + 50.0 * k as f64).map(|y| PathElement::new(vec![(0.0, y), (episodes, y)], if y == 0.0 { BLACK } else { grey }));
-    chart.draw_series(grid).map_err(|e| err(&e))?;
-    let clip = |v: f32| (v as f64).clamp(low, high);
-    chart
-        .draw_series(LineSeries::new(returns.iter().enumerate().map(|(i, &v)| (i as f64, clip(v))), RGBColor(150, 200, 240)))
+    let mut chart = ChartBuilder::on(&root)
+        .caption(format!("training reward, {} episodes", records.len()), ("sans-serif", 20))
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..episodes, low..high)
         .map_err(|e| err(&e))?;
     chart
+        .configure_mesh()
+        .x_desc("episode")
+        .y_desc(format!("episode return (clipped to {low:.0}..{high:.0})"))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(|e| err(&e))?;
+    chart.draw_series(std::iter::once(PathElement::new(vec![(0.0, 0.0), (episodes, 0.0)], BLACK))).map_err(|e| err(&e))?;
+    let clip = |v: f32| (v as f64).clamp(low, high);
+    let light = RGBColor(150, 200, 240);
+    chart
+        .draw_series(LineSeries::new(returns.iter().enumerate().map(|(i, &v)| (i as f64, clip(v))), light))
+        .map_err(|e| err(&e))?
+        .label("return of each episode")
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], light));
+    chart
         .draw_series(LineSeries::new(average.iter().enumerate().map(|(i, &v)| (i as f64, clip(v))), BLUE.stroke_width(2)))
+        .map_err(|e| err(&e))?
+        .label(format!("moving average over {MOVING_AVERAGE_EPISODES} episodes"))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(RGBColor(150, 150, 150))
+        .label_font(("sans-serif", 14))
+        .draw()
         .map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))
 }

@@ -18,4 +18,4 @@ pub use agent::{Agent, td_targets};
 pub use config::{DqnConfig, LossKind, NormalisationKind};
 pub use network::QNetwork;
 pub use normalise::{Normaliser, mirror_network};
-pub use trainer::{TrainOutcome, TrainSpec, Trainer};
+pub use trainer::{TRAINING_PAGE, TrainOutcome, TrainSpec, Trainer};

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
 use super::config::{DqnConfig, NormalisationKind};
-use super::metrics::{EpisodeRecord, SelectionRecord, recent_summary};
+use super::metrics::{EpisodeRecord, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{Env, Info, Segment, Start};
@@ -124,6 +124,10 @@ struct RunState {
 const STATE_FILE: &str = "state.postcard";
 /// Without a terminal for the progress bar, a status line is printed every this many episodes.
 const LOG_EVERY_EPISODES: u64 = 200;
+/// metrics.csv and the training page are brought up to date this often.
+const LIVE_WRITE_EVERY_EPISODES: u64 = 50;
+/// The training page in the run's folder.
+pub const TRAINING_PAGE: &str = "training.html";
 const CHECKPOINT_DIR: &str = "checkpoint";
 
 #[derive(Debug, thiserror::Error)]
@@ -156,6 +160,8 @@ pub struct TrainSpec {
     pub resume: bool,
     /// Called after every episode (progress bar).
     pub show_progress: bool,
+    /// Keep `<dir>/training.html` (reward curve, held-out success) up to date while training.
+    pub live_page: bool,
 }
 
 /// The result of a run.
@@ -350,6 +356,7 @@ pub struct Trainer {
     sample_rng: ChaCha8Rng,
     batch: Batch,
     progress: Option<indicatif::ProgressBar>,
+    metrics: MetricsLog,
 }
 
 /// The layers of the f32 policy file `path`, checked against the network `c` trains.
@@ -435,7 +442,10 @@ impl Trainer {
             bar.set_position(run.episode);
             bar
         });
-        let mut trainer = Self { timing: RoundTiming::default(), sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress };
+        std::fs::create_dir_all(&spec.dir).map_err(|source| TrainError::Io { path: spec.dir.display().to_string(), source })?;
+        let metrics_path = spec.dir.join(METRICS_FILE);
+        let metrics = MetricsLog::start(metrics_path.clone(), &run.records).map_err(|source| TrainError::Io { path: metrics_path.display().to_string(), source })?;
+        let mut trainer = Self { timing: RoundTiming::default(), sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
         Ok(trainer)
     }
@@ -497,9 +507,13 @@ impl Trainer {
                 self.checkpoint()?;
             }
             self.show_progress(before, wall_before + started.elapsed().as_secs_f64());
+            if crossed(before, e, LIVE_WRITE_EVERY_EPISODES) {
+                self.write_live(true)?;
+            }
         }
         self.run.wall_s = wall_before + started.elapsed().as_secs_f64();
         self.checkpoint()?;
+        self.write_live(!self.all_done())?;
         if let Some(bar) = &self.progress {
             bar.finish();
         }
@@ -601,7 +615,7 @@ impl Trainer {
         let outcomes = {
             let network = Network::from_bytes(&weights).map_err(TrainError::Export)?;
             TrainedController::new(network.clone()).map_err(TrainError::Export)?;
-            let factory = |_: Segment, _: u64| -> Box<dyn crate::eval::Controller + '_> {
+            let factory = |_: Segment, _: u64| -> Box<dyn crate::controller::Controller + '_> {
                 Box::new(TrainedController::new(network.clone()).expect("validated just above"))
             };
             run_episodes(&self.spec.scenario, &self.spec.segments, c.select_starts_per_segment, selection_seed(c.seed), &factory)?
@@ -653,6 +667,21 @@ impl Trainer {
             eprintln!("episode {e}/{}: {status} | {wall_s:.0} s", self.spec.config.episodes);
         }
         bar.set_message(status);
+    }
+
+    /// Appends the new episodes to metrics.csv and, with `live_page`, rewrites the training page.
+    fn write_live(&mut self, running: bool) -> Result<(), TrainError> {
+        let io = |path: &Path| {
+            let path = path.display().to_string();
+            move |source| TrainError::Io { path, source }
+        };
+        self.metrics.append(&self.run.records).map_err(io(self.metrics.path()))?;
+        if self.spec.live_page {
+            let path = self.spec.dir.join(TRAINING_PAGE);
+            let title = format!("training {} (seed {})", self.run.segments.join(","), self.spec.config.seed);
+            write_training_page(&path, &title, &self.run.records, &self.run.selections, self.spec.config.episodes, running).map_err(io(&path))?;
+        }
+        Ok(())
     }
 
     /// Writes the burn records and the run state; the state file is written last and renamed

@@ -13,7 +13,7 @@ use firmware_host::qemu::{Board, QemuError, QemuLink, image_path, precision_name
 use firmware_host::serial::{self, SerialError, SerialPort};
 use policy_core::{Action, Observation};
 
-use crate::eval::Controller;
+use crate::controller::Controller;
 use crate::trained::{PolicyFile, TrainedController};
 
 /// Status requests (a link read timeout apart) sent while the firmware boots (its UART drops
