@@ -2,9 +2,10 @@
 //! stale commands trigger the watchdog stop, feedback is decoded and drive heartbeats watched.
 
 use crate::bus::{BusError, CanBus, Received};
-use crate::config::{Config, Side};
+use crate::config::Config;
 use crate::frame::DecodeError;
-use crate::master::{DriveState, Master, Setpoint, StopReason};
+use crate::drive::{DriveState, Setpoint, Side, StopReason};
+use crate::master::Master;
 use policy_core::TrackCommand;
 use serde::Serialize;
 use std::sync::Arc;

@@ -13,9 +13,9 @@
 //! on its own. A drive that refuses either object (SDO abort) is reported as a fault and never
 //! enabled.
 
-use crate::config::{BusConfig, Side};
+use crate::config::BusConfig;
 use crate::frame::{DecodeError, Frames, RawFrame, require_standard};
-use crate::master::{DriveState, Feedback, Setpoint, StopReason};
+use crate::drive::{DriveState, Feedback, Setpoint, Side, StopReason};
 use policy_core::TrackCommand;
 
 pub const NMT_ID: u16 = 0x000;

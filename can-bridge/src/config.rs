@@ -3,39 +3,9 @@
 
 use core::f32::consts::TAU;
 use core::fmt;
-use policy_core::TrackCommand;
 use serde::{Deserialize, Serialize};
 
-/// Which track a drive moves. Numbered so arrays `[_; 2]` index by side.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Side {
-    Right = 0,
-    Left = 1,
-}
-
-impl Side {
-    pub const BOTH: [Side; 2] = [Side::Right, Side::Left];
-
-    pub const fn index(self) -> usize {
-        self as usize
-    }
-
-    pub const fn name(self) -> &'static str {
-        match self {
-            Side::Right => "right",
-            Side::Left => "left",
-        }
-    }
-
-    /// This side's sprocket velocity in a command.
-    pub const fn of(self, command: TrackCommand) -> f32 {
-        match self {
-            Side::Right => command.right_rad_s,
-            Side::Left => command.left_rad_s,
-        }
-    }
-}
+use crate::drive::Side;
 
 /// The wire protocol of the drives.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -204,7 +174,7 @@ impl BusConfig {
                 return Err(ConfigError::BridgeNodeId { value: bridge_node, reason: "a drive has this node id" });
             }
         }
-        let max_native = crate::native::MAX_ABS_RAD_S;
+        let max_native = crate::native::scale::MAX_ABS_RAD_S;
         if !(self.max_abs_rad_s.is_finite() && self.max_abs_rad_s > 0.0 && self.max_abs_rad_s <= max_native) {
             return Err(ConfigError::MaxSpeed { value: self.max_abs_rad_s, max: max_native });
         }

@@ -49,7 +49,7 @@ impl Drives {
     }
 
     /// A drive fault on `side` (what an over-current would cause): that drive stops and reports it.
-    pub fn inject_fault(&mut self, side: crate::config::Side) {
+    pub fn inject_fault(&mut self, side: crate::drive::Side) {
         match self {
             Drives::Native(drives) => drives.inject_fault(side, NATIVE_OVER_CURRENT),
             Drives::Odrive(drives) => drives.inject_fault(side, crate::odrive::AXIS_ERROR_MOTOR_FAILED),

@@ -12,6 +12,7 @@
 
 pub mod cia402;
 pub mod config;
+pub mod drive;
 pub mod drives;
 pub mod frame;
 pub mod master;
@@ -31,8 +32,9 @@ pub mod monitor;
 #[cfg(feature = "socketcan")]
 pub mod report;
 
-pub use config::{BusConfig, ConfigError, DriveSafety, ProtocolKind, Side, SideConfig};
+pub use config::{BusConfig, ConfigError, DriveSafety, ProtocolKind, SideConfig};
+pub use drive::{DriveState, Feedback, Setpoint, Side, StopReason};
 pub use drives::Drives;
 pub use frame::{DecodeError, Frames, RawFrame};
-pub use master::{Feedback, Master, Setpoint, StopReason};
+pub use master::Master;
 pub use policy_core::{ACTION_TABLE, Action, TrackCommand};

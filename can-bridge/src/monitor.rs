@@ -1,7 +1,8 @@
 //! Human-readable decoding of bus traffic for `can-bridge monitor`.
 
 use crate::bus::Received;
-use crate::config::{BusConfig, ProtocolKind, Side};
+use crate::config::{BusConfig, ProtocolKind};
+use crate::drive::Side;
 use crate::frame::RawFrame;
 use crate::master::Master;
 use crate::{cia402, native, odrive};

@@ -1,9 +1,9 @@
 //! ODrive CANSimple: 11-bit id = node_id << 5 | command, little-endian payloads.
 //! One node per axis; velocities are motor rev/s.
 
-use crate::config::{BusConfig, Side};
+use crate::config::BusConfig;
 use crate::frame::{DecodeError, Frames, RawFrame, require_standard};
-use crate::master::{DriveState, Feedback, Setpoint, StopReason};
+use crate::drive::{DriveState, Feedback, Setpoint, Side, StopReason};
 use policy_core::TrackCommand;
 
 pub const CMD_HEARTBEAT: u8 = 0x01;

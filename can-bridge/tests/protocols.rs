@@ -6,7 +6,7 @@ use common::is_fault_reset;
 
 use can_bridge::cia402::{self, PowerState};
 use can_bridge::config::{CIA402_RPM_UNITS_PER_REV_S, Config};
-use can_bridge::master::{DriveState, Feedback};
+use can_bridge::drive::{DriveState, Feedback};
 use can_bridge::{BusConfig, DriveSafety, ConfigError, DecodeError, Drives, Frames, Master, ProtocolKind, RawFrame, Setpoint, Side, SideConfig, StopReason, TrackCommand, native, odrive};
 use proptest::prelude::*;
 

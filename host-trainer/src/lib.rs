@@ -6,6 +6,7 @@ pub mod controller;
 pub mod dqn;
 pub mod env;
 pub mod eval;
+pub mod feasibility;
 pub mod golden;
 pub mod hil;
 pub mod page;

@@ -3,10 +3,10 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use host_trainer::{bench, eval, golden, hil, quantise, replay, robustness, train};
+use host_trainer::{bench, eval, feasibility, golden, hil, quantise, replay, robustness, train};
 
 #[derive(Debug, Parser)]
-#[command(name = "host-trainer", about = "Crawler-over-sphere simulation: training, evaluation, robustness, replay, quantisation, golden files, benchmarks, host-in-the-loop")]
+#[command(name = "host-trainer", about = "Crawler-over-sphere simulation: training, evaluation, robustness, replay, feasibility, quantisation, golden files, benchmarks, host-in-the-loop")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -20,6 +20,8 @@ enum Command {
     Robustness(robustness::RobustnessArgs),
     /// Run one episode and write its trajectory CSV and pictures.
     Replay(replay::ReplayArgs),
+    /// Search action sequences for one that goes over the sphere: is this world climbable at all?
+    Feasibility(feasibility::FeasibilityArgs),
     /// Measure the simulation's speed on 1 and 2 threads.
     Bench(bench::BenchArgs),
     /// Train a DQN policy (one network over D1-D5, or one per segment).
@@ -67,6 +69,7 @@ fn run(command: Command) -> Result<(), Box<dyn std::error::Error>> {
         Command::Eval(args) => eval::run(&args).map_err(Into::into),
         Command::Robustness(args) => robustness::run(&args),
         Command::Replay(args) => replay::run(&args).map_err(Into::into),
+        Command::Feasibility(args) => feasibility::run(&args),
         Command::Bench(args) => bench::run(&args).map_err(Into::into),
         Command::Train(args) => train::run(&args).map_err(Into::into),
         Command::Golden(args) => golden::run(&args),

@@ -1,7 +1,7 @@
 //! Every physical and task parameter of an episode, loadable from TOML.
 //!
 //! [`Scenario::default`] is the paper's task with this project's robot model (the constants in
-//! [`crate::sim::geometry`]); `scenarios/default.toml` spells the same values out so users can copy
+//! [`crate::sim::constants`]); `scenarios/default.toml` spells the same values out so users can copy
 //! and edit it. Any key left out of a file keeps its default; unknown keys are errors.
 
 use std::path::Path;
@@ -9,7 +9,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::randomize::{Draw, RandomizeError, Randomization};
-use crate::sim::geometry as geo;
+use crate::sim::constants;
 
 /// `scenarios/randomized.toml`, the worlds the shipped policy is trained on, built in so an
 /// installed binary has it too.
@@ -46,22 +46,22 @@ pub struct RobotParams {
 impl Default for RobotParams {
     fn default() -> Self {
         Self {
-            track_length_m: geo::TRACK_LENGTH_M,
-            track_width_m: geo::TRACK_WIDTH_M,
-            sprocket_radius_m: geo::SPROCKET_RADIUS_M,
-            belly_width_m: geo::BELLY_WIDTH_M,
-            belly_length_m: geo::BELLY_LENGTH_M,
-            belly_gap_m: geo::BELLY_GAP_M,
-            body_height_m: geo::BODY_HEIGHT_M,
-            origin_height_m: geo::ORIGIN_HEIGHT_M,
-            mass_kg: geo::ROBOT_MASS_KG,
-            com_x_m: geo::COM_X_M,
+            track_length_m: constants::TRACK_LENGTH_M,
+            track_width_m: constants::TRACK_WIDTH_M,
+            sprocket_radius_m: constants::SPROCKET_RADIUS_M,
+            belly_width_m: constants::BELLY_WIDTH_M,
+            belly_length_m: constants::BELLY_LENGTH_M,
+            belly_gap_m: constants::BELLY_GAP_M,
+            body_height_m: constants::BODY_HEIGHT_M,
+            origin_height_m: constants::ORIGIN_HEIGHT_M,
+            mass_kg: constants::ROBOT_MASS_KG,
+            com_x_m: constants::COM_X_M,
             com_y_m: 0.0,
-            com_z_m: geo::COM_Z_M,
-            track_friction: geo::TRACK_FRICTION,
-            belly_friction: geo::BELLY_FRICTION,
-            motor_time_constant_s: geo::MOTOR_TIME_CONSTANT_S,
-            motor_max_rad_s: geo::MOTOR_MAX_RAD_S,
+            com_z_m: constants::COM_Z_M,
+            track_friction: constants::TRACK_FRICTION,
+            belly_friction: constants::BELLY_FRICTION,
+            motor_time_constant_s: constants::MOTOR_TIME_CONSTANT_S,
+            motor_max_rad_s: constants::MOTOR_MAX_RAD_S,
         }
     }
 }
@@ -92,10 +92,10 @@ pub struct SphereParams {
 impl Default for SphereParams {
     fn default() -> Self {
         Self {
-            radius_m: geo::SPHERE_RADIUS_M,
-            density_kg_m3: geo::SPHERE_DENSITY_KG_M3,
-            friction: geo::SPHERE_FRICTION,
-            rolling_damping_per_s: geo::SPHERE_ROLLING_DAMPING_PER_S,
+            radius_m: constants::SPHERE_RADIUS_M,
+            density_kg_m3: constants::SPHERE_DENSITY_KG_M3,
+            friction: constants::SPHERE_FRICTION,
+            rolling_damping_per_s: constants::SPHERE_ROLLING_DAMPING_PER_S,
         }
     }
 }
@@ -110,7 +110,7 @@ pub struct GroundParams {
 
 impl Default for GroundParams {
     fn default() -> Self {
-        Self { friction: geo::GROUND_FRICTION }
+        Self { friction: constants::GROUND_FRICTION }
     }
 }
 
@@ -180,7 +180,7 @@ pub struct PhysicsParams {
 
 impl Default for PhysicsParams {
     fn default() -> Self {
-        Self { rate_hz: geo::PHYSICS_RATE_HZ, solver_iterations: geo::SOLVER_ITERATIONS, gravity_m_s2: 9.81 }
+        Self { rate_hz: constants::PHYSICS_RATE_HZ, solver_iterations: constants::SOLVER_ITERATIONS, gravity_m_s2: 9.81 }
     }
 }
 
@@ -427,7 +427,7 @@ mod tests {
         let s = Scenario::default().with_values([("sphere.radius_m", 0.04), ("ground.friction", 0.5)]).unwrap();
         assert_eq!((s.sphere.radius_m, s.ground.friction), (0.04, 0.5));
         assert_eq!(s.robot, RobotParams::default());
-        assert_eq!(Scenario::default().value("robot.com_x_m"), geo::COM_X_M);
+        assert_eq!(Scenario::default().value("robot.com_x_m"), constants::COM_X_M);
         assert!(Scenario::default().value("robot.nothing").is_nan());
     }
 

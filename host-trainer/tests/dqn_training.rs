@@ -204,6 +204,7 @@ fn several_seeds_are_trained_judged_on_held_out_starts_and_the_best_is_copied() 
         pick_starts_per_segment: 2,
         episodes: None,
         quiet: true,
+        html: true,
     };
     host_trainer::train::run(&args).unwrap();
     let table: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("seeds.json")).unwrap()).unwrap();
@@ -211,7 +212,8 @@ fn several_seeds_are_trained_judged_on_held_out_starts_and_the_best_is_copied() 
     assert_eq!(rows.iter().map(|r| r["seed"].as_u64().unwrap()).collect::<Vec<_>>(), [4, 5]);
     for row in rows {
         assert_eq!(row["randomized"].as_array().unwrap().len(), 5, "every segment judged");
-        assert!(dir.join(format!("seed-{}", row["seed"])).join("policy.postcard").exists());
+        let seed_dir = dir.join(format!("seed-{}", row["seed"]));
+        assert!(seed_dir.join("policy.postcard").exists() && seed_dir.join(TRAINING_PAGE).exists(), "{} holds its policy and page", seed_dir.display());
     }
     let best = table["best_seed"].as_u64().unwrap();
     let shipped = std::fs::read(dir.join("policy.postcard")).unwrap();

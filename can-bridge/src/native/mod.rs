@@ -5,21 +5,18 @@
 //! 7 bytes. Velocities are signed 16-bit integers of [`RAD_S_PER_LSB`], little-endian, in the
 //! drive's own sense (the side's `sign` applied; the gear ratio is the drive's business).
 
-use crate::config::{BusConfig, Side};
+use crate::config::BusConfig;
 use crate::frame::{DecodeError, RawFrame, require_standard};
-use crate::master::{DriveState, Feedback, Setpoint, StopReason};
+use crate::drive::{DriveState, Feedback, Setpoint, Side, StopReason};
 use crc::{CRC_8_SAE_J1850, Crc};
 use policy_core::TrackCommand;
 
 pub const COMMAND_ID: u16 = 0x100;
 pub const FEEDBACK_RIGHT_ID: u16 = 0x101;
 pub const FEEDBACK_LEFT_ID: u16 = 0x102;
-/// Velocity resolution of both frames [rad/s per count].
-pub const RAD_S_PER_LSB: f32 = 0.001;
-/// Largest velocity a frame can carry [rad/s].
-pub const MAX_ABS_RAD_S: f32 = i16::MAX as f32 * RAD_S_PER_LSB;
-/// Motor current resolution of the feedback frame [A per count].
-pub const AMPS_PER_LSB: f32 = 0.01;
+pub mod scale;
+
+pub use scale::{AMPS_PER_LSB, MAX_ABS_RAD_S, RAD_S_PER_LSB};
 const FRAME_LEN: usize = 8;
 
 const CHECKSUM: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);
