@@ -291,22 +291,12 @@ fn draw_view(path: &Path, scenario: &Scenario, frames: &[Frame], outline: &Robot
             .draw_series(std::iter::once(Text::new(format!("t={}", frames[k].info.step), (lx, ly), ("sans-serif", 14))))
             .map_err(|e| draw_error(path, e))?;
     }
-    draw_legend(&mut chart).map_err(|e| draw_error(path, e))?;
+    crate::picture::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| draw_error(path, e))?;
     root.present().map_err(|e| draw_error(path, e))
 }
 
 type Chart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf32, RangedCoordf32>>;
 type DrawResult = Result<(), DrawingAreaErrorKind<<BitMapBackend<'static> as DrawingBackend>::ErrorType>>;
-
-fn draw_legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> DrawResult {
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(150, 150, 150))
-        .label_font(("sans-serif", 13))
-        .draw()
-}
 
 fn draw_reference_lines(chart: &mut Chart<'_, '_>, view: View, goal_x: f32, (x0, x1): (f32, f32), (y0, y1): (f32, f32)) -> DrawResult {
     chart
@@ -346,6 +336,6 @@ fn draw_actions(path: &Path, frames: &[Frame], title: &str) -> Result<(), Replay
         .map_err(|e| draw_error(path, e))?
         .label("action taken at each control step (0: both tracks forward)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-    draw_legend(&mut chart).map_err(|e| draw_error(path, e))?;
+    crate::picture::draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(|e| draw_error(path, e))?;
     root.present().map_err(|e| draw_error(path, e))
 }

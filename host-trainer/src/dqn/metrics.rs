@@ -195,14 +195,7 @@ pub fn plot_rewards(path: &Path, records: &[EpisodeRecord]) -> Result<(), PlotEr
         .map_err(|e| err(&e))?
         .label(format!("moving average over {MOVING_AVERAGE_EPISODES} episodes"))
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(RGBColor(150, 150, 150))
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| err(&e))?;
+    crate::picture::draw_legend(&mut chart, SeriesLabelPosition::LowerRight).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))
 }
 
