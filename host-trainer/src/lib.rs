@@ -8,7 +8,6 @@ pub mod env;
 pub mod eval;
 pub mod feasibility;
 pub mod golden;
-pub mod hil;
 pub mod page;
 pub mod picture;
 pub mod quantise;

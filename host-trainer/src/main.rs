@@ -3,10 +3,10 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use host_trainer::{bench, eval, feasibility, golden, hil, quantise, replay, robustness, train};
+use host_trainer::{bench, eval, feasibility, golden, quantise, replay, robustness, train};
 
 #[derive(Debug, Parser)]
-#[command(name = "host-trainer", about = "Crawler-over-sphere simulation: training, evaluation, robustness, replay, feasibility, quantisation, golden files, benchmarks, host-in-the-loop")]
+#[command(name = "host-trainer", about = "Crawler-over-sphere simulation: training, evaluation, robustness, replay, feasibility, quantisation, golden files, benchmarks (host-in-the-loop: the hil binary)")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -30,8 +30,6 @@ enum Command {
     Quantise(quantise::QuantiseArgs),
     /// Record simulated episodes of a policy as a golden file for the firmware self-test.
     Golden(golden::GoldenArgs),
-    /// Host-in-the-loop: one episode with the policy (in process or firmware in QEMU) over CAN.
-    Hil(hil::HilArgs),
 }
 
 /// The exit status when the reader of our output went away (`host-trainer eval | head`): that of
@@ -74,7 +72,6 @@ fn run(command: Command) -> Result<(), Box<dyn std::error::Error>> {
         Command::Train(args) => train::run(&args).map_err(Into::into),
         Command::Golden(args) => golden::run(&args),
         Command::Quantise(args) => quantise::run(&args),
-        Command::Hil(args) => hil::run(&args).map_err(Into::into),
     }
 }
 

@@ -10,7 +10,7 @@ use firmware_host::fixtures::{TEST_NETWORK_SEED, WeightsOrigin, select_weights, 
 use firmware_host::qemu::{Board, QemuPty, image_path};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::eval::{EpisodeOutcome, run_episode};
-use host_trainer::hil::{HilArgs, HilReport, run_hil};
+use hil::{HilArgs, HilReport, run_hil};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::PolicyFile;
 use policy_core::weights::weights_id;
@@ -34,7 +34,7 @@ struct Cli {
     hil: HilArgs,
 }
 
-/// `host-trainer hil` with these flags, parsed by the subcommand's own parser.
+/// The `hil` binary with these flags, parsed by its own argument parser.
 fn hil(flags: &[&str]) -> HilReport {
     let cli = Cli::try_parse_from(std::iter::once("hil").chain(flags.iter().copied())).expect("hil flags");
     run_hil(&cli.hil).unwrap_or_else(|e| panic!("hil {flags:?}: {e}"))

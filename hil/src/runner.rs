@@ -13,8 +13,8 @@ use firmware_host::qemu::{Board, QemuError, QemuLink, image_path, precision_name
 use firmware_host::serial::{self, SerialError, SerialPort};
 use policy_core::{Action, Observation};
 
-use crate::controller::Controller;
-use crate::trained::{PolicyFile, TrainedController};
+use host_trainer::controller::Controller;
+use host_trainer::trained::{PolicyFile, TrainedController};
 
 /// Status requests (a link read timeout apart) sent while the firmware boots (its UART drops
 /// bytes until it is enabled).

@@ -21,10 +21,10 @@ use firmware_host::qemu::Board;
 use policy_core::{Observation, TRACK_SPEED_RAD_S, TrackCommand};
 use serde::Serialize;
 
-use crate::env::{EndReason, Env, EnvError, Segment, Start};
-use crate::eval::{load_scenario, write_json};
-use crate::scenario::ScenarioError;
-use crate::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
+use host_trainer::env::{EndReason, Env, EnvError, Segment, Start};
+use host_trainer::eval::{load_scenario, write_json};
+use host_trainer::scenario::ScenarioError;
+use host_trainer::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
 use link::{BusLatencies, CanLink, DriveSide, Faults, FrameCounts, LinkError};
 use runner::{PolicyRunner, RunnerError, RunnerKind, RunnerThread};
 
@@ -353,7 +353,7 @@ fn pace_realtime(mode: Mode) -> impl FnMut(Instant) {
     }
 }
 
-fn drive_command(drive: crate::sim::motor::DriveState) -> TrackCommand {
+fn drive_command(drive: host_trainer::sim::motor::DriveState) -> TrackCommand {
     TrackCommand::new(drive.right_rad_s, drive.left_rad_s)
 }
 
