@@ -42,6 +42,7 @@ enum Command {
     },
     /// Print decoded bus traffic live.
     Monitor {
+        /// SocketCAN interface to listen on (vcan0, can0).
         #[arg(long)]
         iface: String,
         /// Bridge config: its protocol decodes the frames and its drives' heartbeats are watched.
@@ -59,10 +60,13 @@ enum Command {
     },
     /// Measure sustained command rate and command-to-frame latency on IFACE.
     Bench {
+        /// SocketCAN interface to send on (a vcan: the bench plays the drives itself).
         #[arg(long)]
         iface: String,
+        /// Commands per second.
         #[arg(long, default_value_t = 1000.0)]
         rate_hz: f64,
+        /// How long to run.
         #[arg(long, default_value_t = 5.0)]
         seconds: f64,
         /// Also write the figures to target/reports/can-bridge.json (section "bench").

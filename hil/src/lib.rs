@@ -84,6 +84,7 @@ pub struct HilArgs {
     /// Policy weights file (default: the shipped f32 policy).
     #[arg(long)]
     pub policy: Option<PathBuf>,
+    /// Who picks the actions: policy-core in this process, the firmware in QEMU, or a board.
     #[arg(long, value_enum, default_value = "host")]
     pub runner: RunnerKind,
     /// Firmware board (runners firmware and serial).
@@ -99,9 +100,11 @@ pub struct HilArgs {
     /// embed the policy file.
     #[arg(long)]
     pub firmware_image: Option<PathBuf>,
-    /// `none` (commands straight to the simulated tracks) or a SocketCAN interface (vcan0, can0).
-    #[arg(long, default_value = "none")]
-    pub bus: String,
+    /// A SocketCAN interface (vcan0, can0); without it the commands go straight to the
+    /// simulated tracks.
+    #[arg(long)]
+    pub bus: Option<String>,
+    /// The drives' CAN protocol (native DBC frames, ODrive CANSimple, CANopen CiA 402).
     #[arg(long, value_enum, default_value = "native")]
     pub protocol: ProtocolArg,
     /// can-bridge configuration (node ids, gears, timing); default can-bridge/config/<protocol>.toml.
@@ -112,10 +115,13 @@ pub struct HilArgs {
     /// the simulated tracks then follow their measured velocities).
     #[arg(long, value_enum, default_value = "simulated")]
     pub drives: DriveSide,
+    /// Lockstep (the simulation waits for each decision) or real time (late decisions act late).
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: Mode,
+    /// Segment of the sphere's entry point p (D1-D5).
     #[arg(long, default_value = "D3")]
     pub segment: Segment,
+    /// Seed of the reset (draws p in the segment), as eval's episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Physical scenario (TOML); default: the built-in one.
@@ -259,7 +265,8 @@ pub struct HilReport {
     pub precision: &'static str,
     pub runner: RunnerKind,
     pub board: Option<BoardReport>,
-    pub bus: String,
+    /// The CAN interface; `null`: straight to the simulated tracks.
+    pub bus: Option<String>,
     pub protocol: Option<&'static str>,
     pub drives: DriveSide,
     pub mode: Mode,
@@ -363,7 +370,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     if !(0.0..=1.0).contains(&args.drop_fraction) {
         return Err(HilError::DropFraction(args.drop_fraction));
     }
-    let on_bus = args.bus != "none";
+    let on_bus = args.bus.is_some();
     for (name, set) in [
         ("drop-fraction", args.drop_fraction > 0.0),
         ("delay-ms", args.delay_ms > 0),
@@ -406,13 +413,13 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
 
     let faults = Faults { drop_fraction: args.drop_fraction, delay_ms: args.delay_ms };
     let protocol = args.protocol.kind();
-    let (mut link, origin) = if on_bus {
+    let (mut link, origin) = if let Some(interface) = &args.bus {
         let path = args.bridge_config.clone().unwrap_or_else(|| default_bridge_config(protocol));
         let mut config = Config::load(&path)?;
         if config.protocol != protocol {
             return Err(HilError::ProtocolMismatch { path: path.display().to_string(), found: config.protocol.name(), wanted: protocol.name() });
         }
-        config.interface = args.bus.clone();
+        config.interface = interface.clone();
         let (link, ready_at) = CanLink::open(config, args.drives, faults, args.seed, Instant::now(), pace_realtime(args.mode))?;
         (Link::Can(Box::new(link)), ready_at)
     } else {
@@ -579,6 +586,11 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     })
 }
 
+/// How a value is spelled on the command line.
+fn value_name(value: &impl clap::ValueEnum) -> String {
+    value.to_possible_value().map_or_else(String::new, |v| v.get_name().to_string())
+}
+
 /// The `hil` subcommand: runs the episode, writes the JSON, prints a summary (the JSON first, so
 /// it is written even when the summary's reader has gone: `hil ... | head -1`).
 pub fn run(args: &HilArgs) -> Result<(), HilError> {
@@ -588,8 +600,16 @@ pub fn run(args: &HilArgs) -> Result<(), HilError> {
     }
     let o = &report.outcome;
     println!(
-        "hil {:?} runner, bus {}, {:?}: {} seed {} -> {:?}, reached {}, went over {}, {} steps",
-        report.runner, report.bus, report.mode, o.segment, o.seed, o.end, o.reached, o.went_over, o.steps
+        "hil {} runner, bus {}, {}: {} seed {} -> {}, reached {}, went over {}, {} steps",
+        value_name(&report.runner),
+        report.bus.as_deref().unwrap_or("none (straight to the simulated tracks)"),
+        value_name(&report.mode),
+        o.segment,
+        o.seed,
+        o.end.map_or("still running", EndReason::name),
+        o.reached,
+        o.went_over,
+        o.steps
     );
     for (name, summary) in [
         ("policy", report.latencies.policy),

@@ -1,5 +1,5 @@
 //! The path of a track command from the policy to the simulated tracks: straight through
-//! (`--bus none`), or through can-bridge onto a CAN interface where simulated drives of the
+//! (without `--bus`), or through can-bridge onto a CAN interface where simulated drives of the
 //! configured protocol decode the frames and answer with feedback, with optional faults.
 //!
 //! The bridge and the drives run on the clock the caller passes: simulated time in lockstep (so

@@ -26,6 +26,7 @@ pub struct BenchArgs {
     /// Episodes per segment and thread count (each up to task.max_steps control steps).
     #[arg(long, default_value_t = 8)]
     pub episodes_per_segment: u32,
+    /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     /// JSON file to write; an existing file keeps its other sections.

@@ -158,8 +158,10 @@ pub struct EvalArgs {
     /// With the shipped policy: its int8 file.
     #[arg(long, conflicts_with_all = ["policy", "baseline"])]
     pub int8: bool,
+    /// Episodes in each of D1-D5, each from its own seeded start.
     #[arg(long, default_value_t = 100)]
     pub episodes_per_segment: u32,
+    /// Base seed: episode k of a segment gets its own seed from it (same seed, same episodes).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).

@@ -20,12 +20,16 @@ pub struct GoldenArgs {
     /// With the shipped policy: its int8 file.
     #[arg(long, conflicts_with = "policy")]
     pub int8: bool,
+    /// Segment of the sphere's entry point p (D1-D5).
     #[arg(long, default_value = "D3")]
     pub segment: Segment,
+    /// Episodes recorded, every step's observation, Q-values and action.
     #[arg(long, default_value_t = 2)]
     pub episodes: u32,
+    /// Base seed of the episodes' starts, as eval's.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The golden file to write (read by the firmware self-test).
     #[arg(long)]
     pub out: PathBuf,
 }

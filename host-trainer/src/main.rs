@@ -18,7 +18,7 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Run a policy on each single-parameter extreme of a randomised scenario's ranges.
     Robustness(robustness::RobustnessArgs),
-    /// Run one episode and write its trajectory CSV and pictures.
+    /// Run one episode per listed segment: trajectory CSV, pictures and a 3D page.
     Replay(replay::ReplayArgs),
     /// Search action sequences for one that goes over the sphere: is this world climbable at all?
     Feasibility(feasibility::FeasibilityArgs),

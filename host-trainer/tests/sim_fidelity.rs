@@ -10,7 +10,7 @@ use host_trainer::baseline::{Baseline, OpenLoop};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::controller::Controller;
 use host_trainer::eval::{EvalReport, episode_seed, run_episodes};
-use host_trainer::replay::record_episode;
+use host_trainer::record::record_episode;
 use host_trainer::scenario::Scenario;
 use host_trainer::sim::{SimWorld, SpherePlacement};
 use policy_core::{Action, TRACK_SPEED_RAD_S};

@@ -9,8 +9,8 @@
 # filesystem read-only, so host binaries (cargo test binaries, python3, can-utils) run unchanged,
 # in the same working directory and with the same environment, as root.
 #
-# Inside the VM: / is read-only; /tmp, /run and /dev/shm are empty tmpfs; the loopback interface is
-# up. Directories listed in VCAN_RW_DIRS (colon-separated host paths, created if missing) are
+# Inside the VM: / is read-only; /tmp, /run and /dev/shm are empty tmpfs (but for the working
+# directory, when it lies under one of them); the loopback interface is up. Directories listed in VCAN_RW_DIRS (colon-separated host paths, created if missing) are
 # shared writable at the same path. The command's stdout and stderr come back on this script's
 # stdout and stderr. The command's stdin is /dev/null in the VM.
 #
@@ -124,7 +124,15 @@ run_in_vm() {
         echo "echo \$? >$(printf %q "$job/status")"
     } >"$job/command.sh"
 
-    local rw_mounts="" fsdev_args=() index=0
+    local rw_mounts="" ro_mounts="" fsdev_args=() index=0
+    # /tmp, /run and /dev/shm are empty tmpfs in the VM: a working directory under one of them (a
+    # checkout in /tmp) is shared read-only at its path, so its binaries are still there.
+    case "$PWD/" in
+    /tmp/* | /run/* | /dev/shm/*)
+        fsdev_args+=(-virtfs "local,path=$PWD,mount_tag=ro0,security_model=none,readonly=on,multidevs=remap")
+        ro_mounts="ro0=$PWD"
+        ;;
+    esac
     IFS=':' read -r -a rw_dirs <<<"${VCAN_RW_DIRS:-}"
     for dir in "$job" "${rw_dirs[@]}"; do
         [[ -n "$dir" ]] || continue
@@ -145,7 +153,7 @@ run_in_vm() {
         -kernel "$kernel" -initrd "$vm_dir/initrd.gz" \
         -virtfs local,path=/,mount_tag=host,security_model=none,readonly=on,multidevs=remap \
         "${fsdev_args[@]}" \
-        -append "console=ttyS2 panic=-1 loglevel=4 vcan_job=$job/command.sh vcan_rw=${rw_mounts// /,}" \
+        -append "console=ttyS2 panic=-1 loglevel=4 vcan_job=$job/command.sh vcan_ro=$ro_mounts vcan_rw=${rw_mounts// /,}" \
         </dev/null || {
         local qemu_status=$?
         [[ $qemu_status == 124 ]] && { log "VM timed out after ${VCAN_VM_TIMEOUT_S:-1800} s"; exit 124; }

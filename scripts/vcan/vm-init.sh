@@ -18,11 +18,18 @@ mount -t devtmpfs dev /host/dev
 # QEMU -serial pty (the serial runner's tests) needs /dev/pts; devtmpfs has no pts folder.
 mkdir -p /host/dev/pts && mount -t devpts -o ptmxmode=0666 devpts /host/dev/pts
 for dir in /tmp /run /dev/shm; do mount -t tmpfs tmpfs "/host$dir" 2>/dev/null; done
-# Writable shares come as tag=path pairs, comma-separated, mounted at the same path.
-for pair in $(echo "$vcan_rw" | tr ',' ' '); do
-    mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 "${pair%%=*}" "/host${pair#*=}" ||
-        echo "vm-init: cannot mount ${pair#*=}" >/dev/ttyS1
-done
+# Shares come as tag=path pairs, comma-separated, mounted at the same path: first the read-only
+# ones (a working directory under /tmp, hidden by the tmpfs above), then the writable ones. A
+# mount point under a tmpfs does not exist yet.
+share() {
+    for pair in $(echo "$2" | tr ',' ' '); do
+        mkdir -p "/host${pair#*=}" 2>/dev/null
+        mount -t 9p -o "trans=virtio,version=9p2000.L,msize=262144$1" "${pair%%=*}" "/host${pair#*=}" ||
+            echo "vm-init: cannot mount ${pair#*=}" >/dev/ttyS1
+    done
+}
+share ,ro "$vcan_ro"
+share "" "$vcan_rw"
 stty -F /dev/ttyS0 -onlcr raw 2>/dev/null
 stty -F /dev/ttyS1 -onlcr raw 2>/dev/null
 chroot /host /bin/bash "$vcan_job" >/dev/ttyS0 2>/dev/ttyS1

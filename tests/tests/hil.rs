@@ -76,7 +76,7 @@ fn assert_same_as_eval(report: &HilReport, policy: &Path, scenario: Option<&str>
 }
 
 fn chain(report: &HilReport) -> String {
-    format!("{:?}/{}/{}", report.runner, report.bus, report.protocol.unwrap_or("-"))
+    format!("{:?}/{}/{}", report.runner, report.bus.as_deref().unwrap_or("none"), report.protocol.unwrap_or("-"))
 }
 
 /// Merges `value` under `section` of the hil report.
