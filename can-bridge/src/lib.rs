@@ -29,8 +29,6 @@ pub mod bus;
 pub mod command;
 #[cfg(feature = "socketcan")]
 pub mod monitor;
-#[cfg(feature = "socketcan")]
-pub mod report;
 
 pub use config::{BusConfig, ConfigError, DriveSafety, ProtocolKind, SideConfig};
 pub use drive::{DriveState, Feedback, Setpoint, Side, StopReason};

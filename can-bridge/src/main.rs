@@ -6,7 +6,7 @@ use can_bridge::bus::CanBus;
 use can_bridge::command::{spawn_stdin_reader, spawn_udp_listener};
 use can_bridge::config::Config;
 use can_bridge::monitor::Monitor;
-use can_bridge::{ProtocolKind, report};
+use can_bridge::ProtocolKind;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::io::Write;
 use std::path::PathBuf;
@@ -203,7 +203,7 @@ fn bench(iface: String, rate_hz: f64, seconds: f64, write_report: bool) -> Resul
         result.latency_us_max
     );
     if write_report {
-        let path = report::update("bench", serde_json::to_value(&result)?)?;
+        let path = reports::update("can-bridge", "bench", serde_json::to_value(&result)?)?;
         println!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)

@@ -12,7 +12,7 @@ use can_bridge::bus::{CanBus, Received};
 use can_bridge::cia402::Cia402Master;
 use can_bridge::config::Config;
 use can_bridge::native::{self, CommandMode};
-use can_bridge::{ACTION_TABLE, Drives, Frames, ProtocolKind, RawFrame, Side, TrackCommand, cia402, odrive, report};
+use can_bridge::{ACTION_TABLE, Drives, Frames, ProtocolKind, RawFrame, Side, TrackCommand, cia402, odrive};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -377,7 +377,7 @@ fn native_frames_match_the_commands_in_candump_and_cantools() {
         assert_eq!(signals["Mode"].as_u64().unwrap(), ours.3 as u64);
         assert_eq!(signals["Counter"].as_u64().unwrap(), u64::from(ours.4));
     }
-    report::update(
+    reports::update("can-bridge", 
         "native",
         json!({"frames_checked_candump": commands.len(), "frames_checked_cantools": decoded_commands.len(), "commands_checked": want.len(), "clamped_commands": 1}),
     )
@@ -408,7 +408,7 @@ fn watchdog_stops_the_tracks_on_the_bus_after_the_timeout() {
     assert!(stop_ms >= timeout_ms - 1.0 && stop_ms <= timeout_ms + config.command_period_ms as f64 + 100.0, "stop after {stop_ms} ms");
     let after: Vec<_> = commands.iter().filter(|c| c.0 >= stop.0).collect();
     assert!(after.iter().all(|c| c.1 == 0.0 && c.2 == 0.0 && c.3 != CommandMode::Run));
-    report::update("watchdog", json!({"timeout_ms": timeout_ms, "stop_after_ms_on_bus": stop_ms, "frames_checked": commands.len()})).unwrap();
+    reports::update("can-bridge", "watchdog", json!({"timeout_ms": timeout_ms, "stop_after_ms_on_bus": stop_ms, "frames_checked": commands.len()})).unwrap();
 }
 
 #[test]
@@ -462,7 +462,7 @@ fn odrive_peer_is_put_in_closed_loop_and_follows_and_its_heartbeat_is_watched() 
             });
         assert_eq!(last, Some(0.0), "node {node}");
     }
-    report::update("odrive", json!({"frames_checked": frames.len(), "peer_events": events.len()})).unwrap();
+    reports::update("can-bridge", "odrive", json!({"frames_checked": frames.len(), "peer_events": events.len()})).unwrap();
 }
 
 #[test]
@@ -517,7 +517,7 @@ fn canopen_cia402_drive_is_started_enabled_follows_and_quick_stops() {
         let last_velocity = of_node.iter().rev().find(|e| e["event"] == "velocity").unwrap();
         assert_eq!(last_velocity["value"], 0, "node {node} not stopped");
     }
-    report::update("cia402", json!({"peer_events": events.len(), "nodes": nodes, "velocities_checked": commands.len() * 2})).unwrap();
+    reports::update("can-bridge", "cia402", json!({"peer_events": events.len(), "nodes": nodes, "velocities_checked": commands.len() * 2})).unwrap();
 }
 
 #[test]
@@ -541,7 +541,7 @@ fn bus_going_down_ends_the_bridge_with_a_clear_error_after_backoff() {
     let policy = can_bridge::bus::RetryPolicy::default();
     // Not a busy spin: it waited out the backoff before giving up.
     assert!(exit_after >= policy.delays().sum::<Duration>(), "gave up after {exit_after:?}");
-    report::update("bus_down", json!({"exit_after_ms": exit_after.as_secs_f64() * 1e3, "exit_code": 3})).unwrap();
+    reports::update("can-bridge", "bus_down", json!({"exit_after_ms": exit_after.as_secs_f64() * 1e3, "exit_code": 3})).unwrap();
 }
 
 #[test]
@@ -604,7 +604,7 @@ fn garbage_frames_are_counted_and_ignored_while_commands_flow() {
     // Commands kept flowing: the second command reached the bus after the garbage.
     let commands = native_commands(&frames);
     assert!(commands.iter().any(|c| c.3 == CommandMode::Run && near(c.1.into(), 0.5, 1e-3)));
-    report::update("garbage", json!({"frames_injected": sent, "malformed": counted[0], "unknown": counted[1]})).unwrap();
+    reports::update("can-bridge", "garbage", json!({"frames_injected": sent, "malformed": counted[0], "unknown": counted[1]})).unwrap();
 }
 
 /// The library API a host-in-the-loop simulator uses: Bridge on one socket, Drives on another.
@@ -674,7 +674,7 @@ fn library_bridge_drives_simulated_drives_for_every_protocol() {
         assert!(frames_decoded > 100, "{protocol:?}: {frames_decoded}");
         figures.insert(protocol.name().to_string(), json!({"frames_decoded_by_drives": frames_decoded, "feedback_frames": bridge.stats().feedback_frames}));
     }
-    report::update("drives_api", Value::Object(figures)).unwrap();
+    reports::update("can-bridge", "drives_api", Value::Object(figures)).unwrap();
 }
 
 /// Ids of the frames the bridge sends in `protocol` (what keeps a drive's watchdog fed).
@@ -904,8 +904,8 @@ fn drives_stop_when_the_bridge_dies_and_a_fault_waits_for_the_operator() {
             figures.insert("resets_after_clear".into(), json!(resets_after));
         }
     }
-    report::update("drive_stop_after_bridge_killed", Value::Object(stop_figures)).unwrap();
-    report::update("drive_faults", Value::Object(fault_figures)).unwrap();
+    reports::update("can-bridge", "drive_stop_after_bridge_killed", Value::Object(stop_figures)).unwrap();
+    reports::update("can-bridge", "drive_faults", Value::Object(fault_figures)).unwrap();
 }
 
 /// The time from the bridge's last frame to the later of the two drives' reports that it stands still.

@@ -3,7 +3,6 @@
 //! The images are (re)built once per run with `firmware/build.sh all`, so the tests always run
 //! the current code.
 
-use std::path::Path;
 use std::time::Duration;
 
 use firmware_host::client::ClientError;
@@ -98,11 +97,9 @@ fn selftests_match_the_host_and_report_measurements() {
             "instructions_per_mac_x1000": number("instructions_per_inference") * 1000 / macs(precision),
         }));
     }
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/reports");
-    std::fs::create_dir_all(&dir).unwrap();
-    let text = serde_json::to_string_pretty(&report).unwrap();
-    std::fs::write(dir.join("firmware.json"), &text).unwrap();
-    println!("{text}");
+    let report = serde_json::Value::from(report);
+    reports::write("firmware", &report).unwrap();
+    println!("{}", serde_json::to_string_pretty(&report).unwrap());
 }
 
 fn macs(precision: Precision) -> u64 {

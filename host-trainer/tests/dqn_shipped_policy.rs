@@ -22,7 +22,6 @@ const EXTREME_STARTS: u32 = 40;
 const EVAL_SEED: u64 = 0;
 /// The paper's D3 episode (Section IV): 137 steps to the goal.
 const PAPER_D3_STEPS: u32 = 137;
-const REPORT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/reports/dqn.json");
 
 /// The targets.
 const NOMINAL_REACHED: f64 = 0.97;
@@ -112,8 +111,7 @@ fn shipped_policy_figures() {
         "states_compared": compared,
         "targets": targets,
     });
-    std::fs::create_dir_all(std::path::Path::new(REPORT).parent().unwrap()).unwrap();
-    std::fs::write(REPORT, serde_json::to_string_pretty(&report).unwrap() + "\n").unwrap();
+    reports::write("dqn", &report).unwrap();
     println!("int8 action agreement {:.2}% on {compared} states; D3 median steps {d3_median:?} (paper {PAPER_D3_STEPS})", agreement * 100.0);
     println!("targets: {targets}");
 

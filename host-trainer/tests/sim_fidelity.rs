@@ -3,8 +3,6 @@
 //! Every figure measured is written to `<repo>/target/reports/sim.json`.
 //! Run in release: `cargo test --release -p host-trainer --test sim_fidelity`.
 
-use std::path::PathBuf;
-use std::sync::Mutex;
 
 use host_trainer::baseline::{Baseline, OpenLoop};
 use host_trainer::env::{Env, Segment, Start};
@@ -30,24 +28,9 @@ const CLIMB_SCRIPTS: [&str; 5] = ["0x20,3x4,0x176", "0x20,3x4,7x10,0x166", "0x20
 /// D3 starts the climb scripts are tried from (D3 is [-0.012, 0.012] m).
 const CLIMB_P_M: [f32; 5] = [-0.012, -0.006, 0.0, 0.006, 0.012];
 
-fn report_path() -> PathBuf {
-    PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../target/reports/sim.json"))
-}
-
-static REPORT_LOCK: Mutex<()> = Mutex::new(());
-
-/// Merges `value` under `key` into sim.json (tests in this binary run in parallel).
+/// Sets `key` of sim.json.
 fn record(key: &str, value: Value) {
-    let _guard = REPORT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    let path = report_path();
-    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-    let mut doc = std::fs::read_to_string(&path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
-        .filter(Value::is_object)
-        .unwrap_or_else(|| json!({}));
-    doc[key] = value;
-    std::fs::write(&path, serde_json::to_string_pretty(&doc).unwrap() + "\n").unwrap();
+    reports::update("sim", key, value).unwrap();
 }
 
 fn baseline_report(baseline: Baseline, segments: &[Segment], episodes_per_segment: u32) -> EvalReport {

@@ -78,19 +78,11 @@ fn agreement(seeds: std::ops::Range<u64>, inputs_per_net: usize) -> f64 {
 #[test]
 fn int8_agrees_with_f32_on_realistic_inputs() {
     let rate = agreement(0..10, 500);
-    std::fs::create_dir_all(policy_core_reports()).unwrap();
-    std::fs::write(
-        policy_core_reports().join("policy-core.json"),
-        format!("{{\"int8_f32_argmax_agreement\":{rate:.5},\"networks\":10,\"inputs_per_network\":500}}\n"),
-    )
-    .unwrap();
+    let rounded = (rate * 1e5).round() / 1e5;
+    reports::write("policy-core", &serde_json::json!({ "int8_f32_argmax_agreement": rounded, "networks": 10, "inputs_per_network": 500 })).unwrap();
     println!("int8 vs f32 argmax agreement: {:.2}%", rate * 100.0);
     // Random networks have many near-ties between Q-values; trained ones are checked in host-trainer.
     assert!(rate >= 0.99, "agreement {rate}");
-}
-
-fn policy_core_reports() -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/reports")
 }
 
 #[test]

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
-# policy-core: unit and property tests, no_std cross builds for both Cortex-M cores, a short fuzz run.
+# policy-core: unit and property tests (and the report writer's), no_std cross builds for both Cortex-M cores, a short fuzz run.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo test --release -p policy-core --features std
+# The one writer of target/reports/*.json, which every later part uses.
+cargo test --release -p reports
 # The plain no_std build (no alloc) must compile for both cores: no std can creep in.
 for target in thumbv7em-none-eabihf thumbv6m-none-eabi; do
     CARGO_TARGET_DIR=target/thumb scripts/cross-cargo "$target" build --release -p policy-core

@@ -17,7 +17,6 @@ use policy_core::weights::weights_id;
 use policy_core::{Precision, TRACK_SPEED_RAD_S};
 use serde_json::{Value, json};
 
-const REPORT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../target/reports/hil.json");
 const REPO: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/..");
 /// 40-step episodes for the hil-versus-eval comparisons (the VM emulates the host's CPU slowly).
 const SHORT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/short.toml");
@@ -79,17 +78,9 @@ fn chain(report: &HilReport) -> String {
     format!("{:?}/{}/{}", report.runner, report.bus.as_deref().unwrap_or("none"), report.protocol.unwrap_or("-"))
 }
 
-/// Merges `value` under `section` of the hil report.
+/// Sets `section` of hil.json.
 fn record(section: &str, value: Value) {
-    let path = Path::new(REPORT);
-    std::fs::create_dir_all(path.parent().expect("reports folder")).expect("create reports folder");
-    let mut report = std::fs::read_to_string(path)
-        .ok()
-        .and_then(|text| serde_json::from_str::<Value>(&text).ok())
-        .filter(Value::is_object)
-        .unwrap_or_else(|| json!({}));
-    report[section] = value;
-    std::fs::write(path, serde_json::to_string_pretty(&report).expect("json") + "\n").expect("write hil.json");
+    reports::update("hil", section, value).unwrap();
 }
 
 fn summary(report: &HilReport) -> Value {
