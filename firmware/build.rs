@@ -76,10 +76,7 @@ fn main() {
         _ => Vec::new(),
     };
     write(&out.join("widened.bin"), &widened);
-    let precision_name = match precision {
-        Precision::F32 => "f32",
-        Precision::Int8 => "int8",
-    };
+    let precision_name = precision.name();
     println!("cargo:warning={board} {precision_name}: weights {} ({} bytes)", weights.origin, weights.bytes.len());
     if !widened.is_empty() {
         println!("cargo:warning={board} {precision_name}: hidden-layer weights widened to i16 for SMLAD ({} bytes)", widened.len());

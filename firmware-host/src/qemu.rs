@@ -48,13 +48,6 @@ impl Board {
     }
 }
 
-pub fn precision_name(precision: Precision) -> &'static str {
-    match precision {
-        Precision::F32 => "f32",
-        Precision::Int8 => "int8",
-    }
-}
-
 /// The repository root (this crate lives one level below it).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
@@ -64,7 +57,7 @@ pub fn repo_root() -> PathBuf {
 pub fn image_path(board: Board, precision: Precision, binary: &str) -> PathBuf {
     repo_root()
         .join("firmware/target/images")
-        .join(format!("{}-{}", board.name(), precision_name(precision)))
+        .join(format!("{}-{}", board.name(), precision.name()))
         .join(binary)
 }
 

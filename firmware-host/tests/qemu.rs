@@ -8,7 +8,7 @@ use std::time::Duration;
 use firmware_host::client::ClientError;
 use firmware_host::fixtures::{select_weights, synthetic_observations};
 use firmware_host::image::image_size;
-use firmware_host::qemu::{Board, QemuLink, build_images, image_path, precision_name, repo_root, run_selftest};
+use firmware_host::qemu::{Board, QemuLink, build_images, image_path, repo_root, run_selftest};
 use policy_core::link::{self, FrameError, Reply};
 use policy_core::weights::weights_id;
 use policy_core::{Network, Policy, Precision, STACK_LEN};
@@ -38,7 +38,7 @@ fn selftests_match_the_host_and_report_measurements() {
     build_once();
     let mut report = Vec::new();
     for (board, precision) in images() {
-        let name = format!("{}-{}", board.name(), precision_name(precision));
+        let name = format!("{}-{}", board.name(), precision.name());
         let run = run_selftest(&image_path(board, precision, "selftest"), SELFTEST_TIMEOUT)
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         print!("{}", run.output);
@@ -86,7 +86,7 @@ fn selftests_match_the_host_and_report_measurements() {
         report.push(serde_json::json!({
             "board": board.name(),
             "target": board.target(),
-            "precision": precision_name(precision),
+            "precision": precision.name(),
             "flash_bytes": link.flash_bytes,
             "ram_bytes": link.ram_bytes,
             "stack_bytes": stack_bytes,
@@ -191,7 +191,7 @@ fn cobs_encode(data: &[u8], out: &mut [u8]) -> usize {
 
 fn link_survives_bad_frames(board: Board, precision: Precision) {
     build_once();
-    let name = format!("{}-{}", board.name(), precision_name(precision));
+    let name = format!("{}-{}", board.name(), precision.name());
     let weights = select_weights(&repo_root(), precision).unwrap();
     let mut host = Policy::<STACK_LEN>::from_bytes(&weights.bytes).unwrap();
     let network = Network::from_bytes(&weights.bytes).unwrap();

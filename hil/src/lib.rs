@@ -555,7 +555,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     });
     Ok(HilReport {
         policy: policy.path().display().to_string(),
-        precision: firmware_host::qemu::precision_name(policy.precision()),
+        precision: policy.precision().name(),
         runner: args.runner,
         board,
         bus: args.bus.clone(),

@@ -9,7 +9,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use firmware_host::client::{BoardStatus, ClientError, LinkClient};
-use firmware_host::qemu::{Board, QemuError, QemuLink, image_path, precision_name};
+use firmware_host::qemu::{Board, QemuError, QemuLink, image_path};
 use firmware_host::serial::{self, SerialError, SerialPort};
 use policy_core::{Action, Observation};
 
@@ -84,7 +84,7 @@ impl PolicyRunner {
     /// looked for) after checking it embeds exactly the policy file's bytes.
     pub fn firmware(policy: &PolicyFile, board: Board, image: Option<&Path>) -> Result<(Self, BoardStatus), RunnerError> {
         let precision = policy.precision();
-        let precision_name = precision_name(precision);
+        let precision_name = precision.name();
         if !board.precisions().contains(&precision) {
             return Err(RunnerError::UnsupportedPrecision { board: board.name(), precision: precision_name });
         }
@@ -155,7 +155,7 @@ fn check_board(status: &BoardStatus, policy: &PolicyFile, board: Board) -> Resul
         policy: std::fs::canonicalize(policy.path()).unwrap_or_else(|_| policy.path().to_path_buf()),
         policy_weights: policy.weights_id(),
         board: board.name(),
-        precision: precision_name(policy.precision()),
+        precision: policy.precision().name(),
     })
 }
 

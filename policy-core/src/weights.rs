@@ -36,6 +36,21 @@ pub enum Precision {
     Int8,
 }
 
+impl Precision {
+    /// The name used everywhere a precision is spelled out: image folders, cargo features,
+    /// reports.
+    ///
+    /// ```
+    /// assert_eq!(policy_core::Precision::Int8.name(), "int8");
+    /// ```
+    pub const fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Int8 => "int8",
+        }
+    }
+}
+
 /// The encoded body. Postcard writes a `&[u8]` sequence and a byte string identically
 /// (length, then the raw bytes), so the owned encoder and the borrowing decoder agree.
 #[derive(Serialize, Deserialize)]

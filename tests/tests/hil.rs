@@ -43,11 +43,7 @@ fn hil(flags: &[&str]) -> HilReport {
 /// test network), written to a file hil and eval can load.
 fn image_weights(precision: Precision) -> (PathBuf, WeightsOrigin) {
     let weights = select_weights(Path::new(REPO), precision).expect("firmware weights");
-    let name = match precision {
-        Precision::F32 => "f32",
-        Precision::Int8 => "int8",
-    };
-    let path = std::env::temp_dir().join(format!("hil-weights-{name}-{}.postcard", std::process::id()));
+    let path = std::env::temp_dir().join(format!("hil-weights-{}-{}.postcard", precision.name(), std::process::id()));
     std::fs::write(&path, &weights.bytes).expect("write weights");
     (path, weights.origin)
 }
@@ -170,7 +166,7 @@ fn lockstep_host_runner_over_vcan_matches_eval_for_every_protocol() {
 #[ignore = "needs vcan0 and firmware images: scripts/ci/60-hil.sh"]
 fn lockstep_firmware_runner_over_vcan_matches_eval() {
     let mut figures = serde_json::Map::new();
-    for (precision, name) in [(Precision::Int8, "int8"), (Precision::F32, "f32")] {
+    for precision in [Precision::Int8, Precision::F32] {
         let (policy, origin) = image_weights(precision);
         let policy_arg = policy.to_str().unwrap();
         let seeds: &[u64] = if precision == Precision::Int8 { &SEEDS[..2] } else { &SEEDS[..1] };
@@ -182,7 +178,7 @@ fn lockstep_firmware_runner_over_vcan_matches_eval() {
             assert_same_as_eval(&report, &policy, Some(SHORT));
             runs.push(summary(&report));
         }
-        figures.insert(name.into(), json!({ "weights": origin.to_string(), "runs": runs }));
+        figures.insert(precision.name().into(), json!({ "weights": origin.to_string(), "runs": runs }));
     }
     record("firmware_vcan_lockstep", Value::Object(figures));
 }
@@ -191,14 +187,7 @@ fn lockstep_firmware_runner_over_vcan_matches_eval() {
 #[ignore = "needs vcan0 and firmware images built with the shipped policy: scripts/ci/60-hil.sh"]
 fn full_d3_episode_through_firmware_can_and_drives_reaches_the_goal() {
     let shipped = Path::new(REPO).join(firmware_host::fixtures::shipped_weights_path(Precision::Int8));
-    if !shipped.exists() {
-        eprintln!(
-            "\n*** SKIPPED: the shipped policy {} does not exist yet: the full D3 chain test needs it ***\n",
-            shipped.display()
-        );
-        record("full_d3_chain", json!({ "skipped": format!("{} missing", shipped.display()) }));
-        return;
-    }
+    assert!(shipped.exists(), "the full D3 chain needs the shipped policy {}", shipped.display());
     // A seed the policy solves in simulation: the chain must solve it too.
     let seed = (0..20u64)
         .find(|&seed| eval_episode(&shipped, None, Segment::D3, seed).reached_goal())
