@@ -4,13 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use firmware_host::fixtures::{self, GOLDEN_ENV, WEIGHTS_ENV};
+use firmware_host::board::Board;
 use policy_core::{Network, Precision};
-
-/// (board feature, Rust target, whether f32 weights fit its flash, whether the core has SMLAD:
-/// then the int8 hidden layers' weights are also embedded widened to i16, see policy-core's
-/// `Network::attach_widened`)
-const BOARDS: [(&str, &str, bool, bool); 2] =
-    [("stm32f405", "thumbv7em-none-eabihf", true, true), ("nrf51822", "thumbv6m-none-eabi", false, false)];
 
 fn fail(message: impl std::fmt::Display) -> ! {
     eprintln!("error: {message}");
@@ -23,27 +18,31 @@ fn main() {
     let repo_root = manifest.join("..");
     let target = std::env::var("TARGET").unwrap_or_default();
 
+    // The board is a cargo feature named as its row of the board table (firmware/boards.toml).
     let feature = |name: &str| std::env::var_os(format!("CARGO_FEATURE_{}", name.to_uppercase())).is_some();
-    let enabled: Vec<_> = BOARDS.iter().filter(|(b, _, _, _)| feature(b)).collect();
-    let &&(board, board_target, f32_fits, has_smlad) = match enabled.as_slice() {
-        [one] => one,
-        _ => fail("enable exactly one board feature: --features stm32f405 or --features nrf51822"),
-    };
-    if target != board_target {
-        fail(format!("board {board} is built for {board_target}, not {target}"));
+    println!("cargo:rerun-if-changed={}", manifest.join("boards.toml").display());
+    let enabled: Vec<Board> = Board::ALL.into_iter().filter(|b| feature(b.name())).collect();
+    let names: Vec<&str> = Board::ALL.iter().map(|b| b.name()).collect();
+    let [board_row] = enabled.as_slice() else { fail(format!("enable exactly one board feature: one of {}", names.join(", "))) };
+    let (board, spec) = (board_row.name(), board_row.spec());
+    if target != spec.target {
+        fail(format!("board {board} is built for {}, not {target}", spec.target));
     }
     let precision = match (feature("int8"), feature("f32")) {
         (true, false) => Precision::Int8,
         (false, true) => Precision::F32,
         _ => fail("enable exactly one precision feature: --features int8 or --features f32"),
     };
-    if precision == Precision::F32 && !f32_fits {
+    if !spec.precisions.contains(&precision) {
         fail(format!(
-            "{board}: the f32 network does not fit: 66,944 f32 weights are 267,776 bytes (plus biases, \
-             normalisation and code) and the nRF51822 has 262,144 bytes of flash; build it with --features int8 \
-             (66,944 one-byte weights)"
+            "{board} ({}) is not built in {}: the board table (firmware/boards.toml) lists {:?}; the f32 network's \
+             66,944 weights are 267,776 bytes",
+            spec.summary,
+            precision.name(),
+            spec.precisions.iter().map(|p| p.name()).collect::<Vec<_>>()
         ));
     }
+    let has_smlad = spec.smlad;
 
     let memory = manifest.join("boards").join(board).join("memory.x");
     copy(&memory, &out.join("memory.x"));

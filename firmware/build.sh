@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Builds firmware images: `./build.sh <board> <precision>` or `./build.sh all`.
-#   boards: stm32f405 (f32, int8), nrf51822 (int8 only)
+# Builds firmware images: `./build.sh <board> <precision>` or `./build.sh all` (every board and
+# precision of the board table, boards.toml).
 # Images build in target/build/ (board and precision are cargo features, so every image keeps its
 # own artifacts there); each image's `selftest` and `link` ELFs are copied to
 # target/images/<board>-<precision>/.
@@ -11,12 +11,20 @@ set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
 cd "$here"
 
+# The board table (boards.toml), one line per row: name, target, precisions (comma-separated).
+board_rows() {
+    python3 -c 'import sys, tomllib
+for name, row in tomllib.load(open(sys.argv[1], "rb")).items():
+    print(name, row["target"], ",".join(row["precisions"]))' "$here/boards.toml"
+}
+
 target_of() {
-    case $1 in
-        stm32f405) echo thumbv7em-none-eabihf ;;
-        nrf51822) echo thumbv6m-none-eabi ;;
-        *) echo "build.sh: unknown board '$1' (stm32f405 or nrf51822)" >&2; exit 2 ;;
-    esac
+    local name target precisions
+    while read -r name target precisions; do
+        [ "$name" = "$1" ] && { echo "$target"; return; }
+    done < <(board_rows)
+    echo "build.sh: unknown board '$1' (boards.toml has: $(board_rows | cut -d' ' -f1 | tr '\n' ' '))" >&2
+    exit 2
 }
 
 build_one() {
@@ -32,12 +40,12 @@ build_one() {
 
 case "${1:-}" in
     all)
-        build_one stm32f405 int8
-        build_one stm32f405 f32
-        build_one nrf51822 int8
+        board_rows | while read -r name target precisions; do
+            for precision in ${precisions//,/ }; do build_one "$name" "$precision"; done
+        done
         ;;
     "")
-        echo "usage: $0 <stm32f405|nrf51822> <int8|f32> | $0 all" >&2
+        echo "usage: $0 <board> <int8|f32> | $0 all (boards: firmware/boards.toml)" >&2
         exit 2
         ;;
     *) build_one "$1" "${2:-int8}" ;;

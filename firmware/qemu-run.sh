@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs a firmware ELF in QEMU: `qemu-run.sh <elf>` (the cargo runner; the host tests use it too).
-# The machine follows from the path (the target triple or the image folder's board name), or
-# from $CRAWLER_QEMU_MACHINE. Semihosting carries the self-test's output and exit status.
+# The machine is the board table's (boards.toml) for the board whose name or target triple is in
+# the path, or $CRAWLER_QEMU_MACHINE. Semihosting carries the self-test's output and exit status.
 # -icount shift=0: virtual time advances 1 ns per instruction, so board timers count
 # instructions (see src/measure.rs). The UART goes to $CRAWLER_QEMU_SERIAL (any QEMU -serial
 # spec: null, stdio, unix:/tmp/uart.sock,server=on,wait=on, tcp::4444,server=on), default null.
@@ -10,11 +10,12 @@ elf=$1
 shift
 machine=${CRAWLER_QEMU_MACHINE:-}
 if [ -z "$machine" ]; then
-    case "$elf" in
-        *thumbv6m-none-eabi*|*nrf51822*) machine=microbit ;;
-        *thumbv7em-none-eabihf*|*stm32f405*) machine=netduinoplus2 ;;
-        *) echo "qemu-run.sh: cannot tell the board of $elf; set CRAWLER_QEMU_MACHINE" >&2; exit 2 ;;
-    esac
+    # The board table (boards.toml): the row whose name or target is in the ELF's path.
+    machine=$(python3 -c 'import sys, tomllib
+rows = tomllib.load(open(sys.argv[1], "rb"))
+print(next((row["qemu_machine"] for name, row in rows.items() if name in sys.argv[2] or row["target"] in sys.argv[2]), ""))' \
+        "$(dirname "$0")/boards.toml" "$elf")
+    [ -n "$machine" ] || { echo "qemu-run.sh: cannot tell the board of $elf; set CRAWLER_QEMU_MACHINE" >&2; exit 2; }
 fi
 exec qemu-system-arm -machine "$machine" -display none -monitor none \
     -serial "${CRAWLER_QEMU_SERIAL:-null}" \

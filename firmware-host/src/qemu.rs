@@ -10,43 +10,9 @@ use std::time::{Duration, Instant};
 
 use policy_core::Precision;
 
+use crate::board::Board;
+
 use crate::client::LinkClient;
-
-/// A board the firmware supports, with its QEMU machine and Rust target.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Board {
-    /// Cortex-M4F, 1 MB flash, 128 KB SRAM (QEMU `netduinoplus2`).
-    Stm32f405,
-    /// Cortex-M0, 256 KB flash, 16 KB RAM (QEMU `microbit`).
-    Nrf51822,
-}
-
-impl Board {
-    pub const ALL: [Board; 2] = [Board::Stm32f405, Board::Nrf51822];
-
-    /// The name of its board module, cargo feature and image folder.
-    pub fn name(self) -> &'static str {
-        match self {
-            Board::Stm32f405 => "stm32f405",
-            Board::Nrf51822 => "nrf51822",
-        }
-    }
-
-    pub fn target(self) -> &'static str {
-        match self {
-            Board::Stm32f405 => "thumbv7em-none-eabihf",
-            Board::Nrf51822 => "thumbv6m-none-eabi",
-        }
-    }
-
-    /// The precisions it is built in: the f32 weights (268 KB) do not fit the nRF51's 256 KB flash.
-    pub fn precisions(self) -> &'static [Precision] {
-        match self {
-            Board::Stm32f405 => &[Precision::Int8, Precision::F32],
-            Board::Nrf51822 => &[Precision::Int8],
-        }
-    }
-}
 
 /// The repository root (this crate lives one level below it).
 pub fn repo_root() -> PathBuf {

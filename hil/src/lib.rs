@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use can_bridge::config::{Config, ConfigError};
 use can_bridge::ProtocolKind;
-use firmware_host::qemu::Board;
+use firmware_host::board::Board;
 use policy_core::{Observation, TRACK_SPEED_RAD_S, TrackCommand};
 use serde::Serialize;
 
@@ -40,21 +40,6 @@ pub enum Mode {
     Lockstep,
     /// The simulation runs at wall-clock speed; late decisions take effect late.
     Realtime,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum BoardArg {
-    Stm32f405,
-    Nrf51822,
-}
-
-impl BoardArg {
-    fn board(self) -> Board {
-        match self {
-            BoardArg::Stm32f405 => Board::Stm32f405,
-            BoardArg::Nrf51822 => Board::Nrf51822,
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -88,8 +73,8 @@ pub struct HilArgs {
     #[arg(long, value_enum, default_value = "host")]
     pub runner: RunnerKind,
     /// Firmware board (runners firmware and serial).
-    #[arg(long, value_enum, default_value = "stm32f405")]
-    pub board: BoardArg,
+    #[arg(long, default_value = "stm32f405", value_parser = board_names())]
+    pub board: Board,
     /// The flashed board's serial port (runner serial), e.g. /dev/ttyACM0.
     #[arg(long, required_if_eq("runner", "serial"))]
     pub port: Option<PathBuf>,
@@ -399,12 +384,12 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     let (mut runner, board_status) = match args.runner {
         RunnerKind::Host => (PolicyRunner::host(&policy), None),
         RunnerKind::Firmware => {
-            let (runner, status) = PolicyRunner::firmware(&policy, args.board.board(), args.firmware_image.as_deref())?;
+            let (runner, status) = PolicyRunner::firmware(&policy, args.board, args.firmware_image.as_deref())?;
             (runner, Some(status))
         }
         RunnerKind::Serial => {
             let port = args.port.as_deref().ok_or(HilError::SerialNeedsPort)?;
-            let (runner, status) = PolicyRunner::serial(&policy, args.board.board(), port, args.baud)?;
+            let (runner, status) = PolicyRunner::serial(&policy, args.board, port, args.baud)?;
             (runner, Some(status))
         }
     };
@@ -548,7 +533,7 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
         Link::Direct(_) => BusLatencies::default(),
     };
     let board = board_status.map(|status| BoardReport {
-        name: args.board.board().name(),
+        name: args.board.name(),
         port: args.port.as_ref().filter(|_| args.runner == RunnerKind::Serial).map(|port| port.display().to_string()),
         firmware_version: status.identity.firmware_version.map(|part| part.to_string()).join("."),
         weights_id: format!("{:#010x}", status.identity.weights_id),
@@ -584,6 +569,12 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
         realtime: (args.mode == Mode::Realtime).then_some(RealtimeStats { overruns: clock.overruns, ..realtime }),
         wall_s: wall_start.elapsed().as_secs_f64(),
     })
+}
+
+/// The board table's names, as the values `--board` accepts.
+fn board_names() -> impl clap::builder::TypedValueParser<Value = Board> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Board::ALL.map(Board::name)).map(|name| name.parse::<Board>().expect("a name from the board table"))
 }
 
 /// How a value is spelled on the command line.

@@ -9,7 +9,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use firmware_host::client::{BoardStatus, ClientError, LinkClient};
-use firmware_host::qemu::{Board, QemuError, QemuLink, image_path};
+use firmware_host::board::Board;
+use firmware_host::qemu::{QemuError, QemuLink, image_path};
 use firmware_host::serial::{self, SerialError, SerialPort};
 use policy_core::{Action, Observation};
 

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 use clap::Parser;
 use firmware_host::fixtures::{TEST_NETWORK_SEED, WeightsOrigin, select_weights, test_network_file};
-use firmware_host::qemu::{Board, QemuPty, image_path};
+use firmware_host::board::Board;
+use firmware_host::qemu::{QemuPty, image_path};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::eval::{EpisodeOutcome, run_episode};
 use hil::{HilArgs, HilReport, run_hil};
