@@ -55,4 +55,13 @@ if run eval --baseline stop --episodes-per-segment 1 --scenario "$out/bad.toml" 
     echo "30-sim: a negative sphere radius was accepted" >&2; exit 1
 fi
 grep -q "sphere.radius_m" "$out/bad.err"
+# feasibility's command line (its search is tested in the unit tests): a negative p, a JSON report.
+run feasibility --entry-p -0.005 --rounds 2 --population 8 --json "$out/feasibility.json"
+python3 - "$out/feasibility.json" <<'PY'
+import json, sys
+doc = json.load(open(sys.argv[1]))
+assert doc["entry_p_m"] == -0.005, doc
+assert len(doc["rounds"]) in (1, 2) and doc["episodes"] == 8 * len(doc["rounds"]), doc
+assert doc["best_script"].count("x") == 12 and doc["found"] == (doc["best"]["went_over"] and doc["best"]["reached_goal"]), doc
+PY
 run bench --episodes-per-segment 2 --json "$out/bench.json"
