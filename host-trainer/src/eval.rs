@@ -227,7 +227,7 @@ pub fn run(args: &EvalArgs) -> Result<(), EvalError> {
         write_json(path, &report).map_err(|source| EvalError::Write { path: path.display().to_string(), source })?;
     }
     if let Some(path) = &args.html {
-        let title = format!("{} on {}", controller_name(args), args.scenario.as_deref().map_or_else(|| "the default scenario".to_string(), |p| p.display().to_string()));
+        let title = format!("{} on {}", controller_name(args.baseline, args.policy.as_deref(), args.int8), args.scenario.as_deref().map_or_else(|| "the default scenario".to_string(), |p| p.display().to_string()));
         let subtitle = format!("{} episodes per segment, base seed {}", args.episodes_per_segment, args.seed);
         write_pages(path, &scenario, &factory, &report, &title, &subtitle)?;
     }
@@ -235,11 +235,13 @@ pub fn run(args: &EvalArgs) -> Result<(), EvalError> {
     Ok(())
 }
 
-fn controller_name(args: &EvalArgs) -> String {
-    match (args.baseline, &args.policy) {
-        (Some(baseline), _) => format!("{baseline:?} baseline"),
+/// What `controller_factory` builds for the same arguments, named for titles and pages.
+pub fn controller_name(baseline: Option<Baseline>, policy: Option<&Path>, int8: bool) -> String {
+    let precision = if int8 { policy_core::Precision::Int8 } else { policy_core::Precision::F32 };
+    match (baseline, policy) {
+        (Some(baseline), _) => format!("{} baseline", clap::ValueEnum::to_possible_value(&baseline).map_or_else(String::new, |v| v.get_name().to_string())),
         (None, Some(path)) => format!("policy {}", path.display()),
-        (None, None) => format!("shipped policy ({})", if args.int8 { "int8" } else { "f32" }),
+        (None, None) => format!("shipped policy ({})", precision.name()),
     }
 }
 

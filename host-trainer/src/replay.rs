@@ -107,12 +107,11 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
     let mut env = Env::new(scenario.clone())?;
     let (mut controller, name): (Box<dyn Controller>, String) = match (&args.script, args.baseline) {
         (Some(script), _) => (Box::new(OpenLoop::parse(script)?), format!("script {script}")),
-        (None, Some(baseline)) => (baseline.controller(args.seed), format!("{baseline:?} baseline")),
+        (None, Some(baseline)) => (baseline.controller(args.seed), crate::eval::controller_name(Some(baseline), None, false)),
         (None, None) => {
             let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
             let file = crate::trained::PolicyFile::load(&path)?;
-            let name = format!("policy {}", path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned()));
-            (Box::new(file.controller()), name)
+            (Box::new(file.controller()), crate::eval::controller_name(None, args.policy.as_deref(), args.int8))
         }
     };
     let mut views = Vec::new();

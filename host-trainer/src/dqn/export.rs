@@ -99,15 +99,14 @@ pub struct RunSummary {
     pub files: PolicyFiles,
 }
 
-/// Everything of a finished run into `dir`: weights files, metrics.csv, reward.png, summary.json.
+/// Everything of a finished run into `dir`: weights files, reward.png, summary.json (metrics.csv
+/// is the trainer's, written as the run goes).
 pub fn write_run(dir: &Path, env: &mut Env, config: &DqnConfig, segments: &[Segment], outcome: &TrainOutcome) -> Result<RunSummary, ExportError> {
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let f32_bytes = outcome.network.encode().map_err(ExportError::Weights)?;
     let f32_net = Network::from_bytes(&f32_bytes).map_err(ExportError::Weights)?;
     let calibration = calibration_inputs(env, &f32_net, segments, config.seed)?;
     let files = write_policy_files(dir, &outcome.network, &calibration)?;
-    let csv = dir.join(metrics::METRICS_FILE);
-    metrics::write_csv(&csv, &outcome.records).map_err(io(&csv))?;
     metrics::plot_rewards(&dir.join("reward.png"), &outcome.records)?;
     let (last100_mean_return, last100_goal_rate) = recent_summary(&outcome.records);
     let summary = RunSummary {

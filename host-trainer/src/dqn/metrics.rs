@@ -45,7 +45,7 @@ pub struct SelectionRecord {
 pub const METRICS_FILE: &str = "metrics.csv";
 const CSV_HEADER: &str = "episode,segment,entry_p_m,steps,return,reached_goal,went_over,end_reason,epsilon,mean_loss,env_steps,updates,wall_s";
 
-pub fn write_csv(path: &Path, records: &[EpisodeRecord]) -> std::io::Result<()> {
+fn write_csv(path: &Path, records: &[EpisodeRecord]) -> std::io::Result<()> {
     let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
     writeln!(out, "{CSV_HEADER}")?;
     write_rows(&mut out, records)?;
