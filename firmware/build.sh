@@ -9,6 +9,13 @@
 # test network; golden: $CRAWLER_GOLDEN, else synthetic. The build prints which it used.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
+# The files are named relative to where the caller stands, not to firmware/ where cargo runs.
+for file in CRAWLER_WEIGHTS CRAWLER_GOLDEN; do
+    if [ -n "${!file:-}" ]; then
+        [ -f "${!file}" ] || { echo "build.sh: $file=${!file}: no such file" >&2; exit 2; }
+        export "$file=$(realpath "${!file}")"
+    fi
+done
 cd "$here"
 
 # The board table (boards.toml), one line per row: name, target, precisions (comma-separated).

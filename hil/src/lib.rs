@@ -618,9 +618,13 @@ pub fn run(args: &HilArgs) -> Result<(), HilError> {
         );
     }
     if let Some(stop) = &report.stop {
+        let after = |ms: Option<f32>| ms.map_or("never (within the episode)".to_string(), |ms| format!("{ms:.1} ms"));
         println!(
-            "  policy stopped at step {}: drives commanded zero after {:?} ms, sprockets below {} rad/s after {:?} ms",
-            stop.stopped_at_step, stop.drives_commanded_zero_after_ms, stop.stopped_below_rad_s, stop.sprockets_below_threshold_after_ms
+            "  policy stopped at step {}: drives commanded zero after {}, sprockets below {} rad/s after {}",
+            stop.stopped_at_step,
+            after(stop.drives_commanded_zero_after_ms),
+            stop.stopped_below_rad_s,
+            after(stop.sprockets_below_threshold_after_ms)
         );
     }
     Ok(())

@@ -95,7 +95,7 @@ fn a_climb_over_the_sphere_is_possible_from_d3() {
             let max_roll = frames.iter().map(|f| f.info.robot.roll_rad.abs()).fold(0.0, f32::max);
             let over = last.reached_goal() && last.went_over;
             println!("climb {script_text} from p = {p:+.3}: {:?} after {} steps, went over {}, max |roll| {max_roll:.2}", last.end, last.step, last.went_over);
-            results.push(json!({"script": script_text, "entry_p_m": p, "end": format!("{:?}", last.end), "went_over": last.went_over, "reached_and_over": over, "steps": last.step, "max_abs_roll_rad": max_roll}));
+            results.push(json!({"script": script_text, "entry_p_m": p, "end": last.end.map(|end| format!("{end:?}")), "went_over": last.went_over, "reached_and_over": over, "steps": last.step, "max_abs_roll_rad": max_roll}));
         }
     }
     let climbs = results.iter().filter(|r| r["reached_and_over"] == json!(true)).count();
