@@ -54,7 +54,7 @@ fn main() {
     for p in [Precision::F32, Precision::Int8] {
         // Watching a missing file reruns this script on every build: watch the nearest folder
         // that exists, so the shipped policy is still noticed when it appears.
-        let shipped = repo_root.join(fixtures::shipped_weights_path(p));
+        let shipped = repo_root.join(p.shipped_policy_path());
         let watched = shipped.ancestors().find(|a| a.exists()).unwrap_or(&repo_root);
         println!("cargo:rerun-if-changed={}", watched.display());
     }

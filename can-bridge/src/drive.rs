@@ -2,38 +2,9 @@
 //! bridge asks of it and what it reports.
 
 use policy_core::TrackCommand;
-use serde::{Deserialize, Serialize};
 
-/// Which track a drive moves. Numbered so arrays `[_; 2]` index by side.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Side {
-    Right = 0,
-    Left = 1,
-}
-
-impl Side {
-    pub const BOTH: [Side; 2] = [Side::Right, Side::Left];
-
-    pub const fn index(self) -> usize {
-        self as usize
-    }
-
-    pub const fn name(self) -> &'static str {
-        match self {
-            Side::Right => "right",
-            Side::Left => "left",
-        }
-    }
-
-    /// This side's sprocket velocity in a command.
-    pub const fn of(self, command: TrackCommand) -> f32 {
-        match self {
-            Side::Right => command.right_rad_s,
-            Side::Left => command.left_rad_s,
-        }
-    }
-}
+/// Which track a drive moves: policy-core's, the one definition of a side.
+pub use policy_core::Side;
 
 /// Why the tracks are commanded to stand still.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -25,14 +25,6 @@ const CALIBRATION_INPUTS: usize = 512;
 pub const WEIGHTS_ENV: &str = "CRAWLER_WEIGHTS";
 pub const GOLDEN_ENV: &str = "CRAWLER_GOLDEN";
 
-/// The trained policy's file for `precision`, relative to the repository root.
-pub fn shipped_weights_path(precision: Precision) -> &'static str {
-    match precision {
-        Precision::F32 => "host-trainer/policies/default.postcard",
-        Precision::Int8 => "host-trainer/policies/default-int8.postcard",
-    }
-}
-
 #[derive(Debug, thiserror::Error)]
 pub enum FixtureError {
     #[error("cannot read {path}: {source}")]
@@ -128,7 +120,7 @@ pub fn select_weights(repo_root: &Path, precision: Precision) -> Result<Weights,
         let path = PathBuf::from(path);
         return from_file(path.clone(), WeightsOrigin::Env(path));
     }
-    let shipped = repo_root.join(shipped_weights_path(precision));
+    let shipped = repo_root.join(precision.shipped_policy_path());
     if shipped.exists() {
         return from_file(shipped.clone(), WeightsOrigin::Shipped(shipped));
     }

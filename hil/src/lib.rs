@@ -18,12 +18,14 @@ use std::time::{Duration, Instant};
 use can_bridge::config::{Config, ConfigError};
 use can_bridge::ProtocolKind;
 use firmware_host::board::Board;
+use firmware_host::client::BoardStatus;
 use policy_core::{Observation, TRACK_SPEED_RAD_S, TrackCommand};
 use serde::Serialize;
 
 use host_trainer::env::{EndReason, Env, EnvError, Segment, Start};
-use host_trainer::eval::{load_scenario, write_json};
+use host_trainer::cli::{ScenarioArg, WriteError, write_json};
 use host_trainer::scenario::ScenarioError;
+use host_trainer::sim::motor::SprocketVelocities;
 use host_trainer::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
 use link::{BusLatencies, CanLink, DriveSide, Faults, FrameCounts, LinkError};
 use runner::{PolicyRunner, RunnerError, RunnerKind, RunnerThread};
@@ -109,9 +111,8 @@ pub struct HilArgs {
     /// Seed of the reset (draws p in the segment), as eval's episodes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Physical scenario (TOML); default: the built-in one.
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
     /// Fault: fraction of frames lost to the drives and of feedback frames lost (0..1).
     #[arg(long, default_value_t = 0.0)]
     pub drop_fraction: f64,
@@ -154,8 +155,8 @@ pub enum HilError {
     FaultNeedsSimulatedDrives(&'static str),
     #[error("--drop-fraction must be within 0..1, got {0}")]
     DropFraction(f64),
-    #[error("cannot write {path}: {source}")]
-    Write { path: String, source: std::io::Error },
+    #[error(transparent)]
+    Write(#[from] WriteError),
 }
 
 /// How the episode ended.
@@ -345,13 +346,76 @@ fn pace_realtime(mode: Mode) -> impl FnMut(Instant) {
     }
 }
 
-fn drive_command(drive: host_trainer::sim::motor::DriveState) -> TrackCommand {
-    TrackCommand::new(drive.right_rad_s, drive.left_rad_s)
-}
-
 /// Runs one host-in-the-loop episode.
 pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     let wall_start = Instant::now();
+    check_args(args)?;
+    let scenario = args.scenario.load()?;
+    let physics_dt_s = 1.0 / scenario.physics.rate_hz;
+    let policy = PolicyFile::load(&args.policy.clone().unwrap_or_else(|| default_policy_path(false)))?;
+    let mut env = Env::new(scenario)?;
+    let (runner, board_status) = start_runner(args, &policy)?;
+    let faults = Faults { drop_fraction: args.drop_fraction, delay_ms: args.delay_ms };
+    let (link, bus_ready_at) = open_link(args, faults)?;
+    let origin = match args.mode {
+        Mode::Lockstep => bus_ready_at,
+        Mode::Realtime => Instant::now(),
+    };
+    let mut episode = Episode {
+        args,
+        faults,
+        physics_dt_s,
+        runner,
+        link,
+        clock: Clock { mode: args.mode, origin, overruns: 0 },
+        policy_ms: Vec::new(),
+        fidelity: CommandFidelity::default(),
+        realtime: RealtimeStats::default(),
+        outstanding: 0,
+        stop: None,
+        last_command_s: 0.0,
+        failure: None,
+    };
+    let first = env.reset(args.seed, Start::Segment(args.segment));
+    let outcome = episode.play(&mut env, first)?;
+    episode.runner.stop();
+    let frames = episode.shut_down_link(env.world().time_s())?;
+    let bus_latencies = match &episode.link {
+        Link::Can(can) => can.latencies().clone(),
+        Link::Direct(_) => BusLatencies::default(),
+    };
+    let board = board_status.map(|status| BoardReport {
+        name: args.board.name(),
+        port: args.port.as_ref().filter(|_| args.runner == RunnerKind::Serial).map(|port| port.display().to_string()),
+        firmware_version: status.identity.firmware_version.map(|part| part.to_string()).join("."),
+        weights_id: format!("{:#010x}", status.identity.weights_id),
+    });
+    Ok(HilReport {
+        policy: policy.path().display().to_string(),
+        precision: policy.precision().name(),
+        runner: args.runner,
+        board,
+        bus: args.bus.clone(),
+        protocol: args.bus.is_some().then(|| args.protocol.kind().name()),
+        drives: args.drives,
+        mode: args.mode,
+        faults,
+        outcome,
+        latencies: Latencies {
+            policy: LatencySummary::of(&episode.policy_ms),
+            can_command_to_drive: LatencySummary::of(&bus_latencies.command_to_drive_ms),
+            feedback: LatencySummary::of(&bus_latencies.drive_to_bridge_ms),
+        },
+        frames,
+        command_fidelity: episode.fidelity,
+        stop: episode.stop,
+        realtime: (args.mode == Mode::Realtime).then_some(RealtimeStats { overruns: episode.clock.overruns, ..episode.realtime }),
+        wall_s: wall_start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Refuses flag combinations that cannot run: faults without a bus, real drives in lockstep.
+fn check_args(args: &HilArgs) -> Result<(), HilError> {
     if !(0.0..=1.0).contains(&args.drop_fraction) {
         return Err(HilError::DropFraction(args.drop_fraction));
     }
@@ -375,200 +439,201 @@ pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
             }
         }
     }
-    let scenario = load_scenario(args.scenario.as_deref())?;
-    let physics_dt_s = 1.0 / scenario.physics.rate_hz;
-    let policy_path = args.policy.clone().unwrap_or_else(|| default_policy_path(false));
-    let policy = PolicyFile::load(&policy_path)?;
-    let mut env = Env::new(scenario)?;
+    Ok(())
+}
 
+/// The policy runner on its own thread, reset for a new episode, and what a board said of itself.
+fn start_runner(args: &HilArgs, policy: &PolicyFile) -> Result<(RunnerThread, Option<BoardStatus>), HilError> {
     let (mut runner, board_status) = match args.runner {
-        RunnerKind::Host => (PolicyRunner::host(&policy), None),
+        RunnerKind::Host => (PolicyRunner::host(policy), None),
         RunnerKind::Firmware => {
-            let (runner, status) = PolicyRunner::firmware(&policy, args.board, args.firmware_image.as_deref())?;
+            let (runner, status) = PolicyRunner::firmware(policy, args.board, args.firmware_image.as_deref())?;
             (runner, Some(status))
         }
         RunnerKind::Serial => {
             let port = args.port.as_deref().ok_or(HilError::SerialNeedsPort)?;
-            let (runner, status) = PolicyRunner::serial(&policy, args.board, port, args.baud)?;
+            let (runner, status) = PolicyRunner::serial(policy, args.board, port, args.baud)?;
             (runner, Some(status))
         }
     };
     runner.reset()?;
-    let mut runner = RunnerThread::spawn(runner);
+    Ok((RunnerThread::spawn(runner), board_status))
+}
 
-    let faults = Faults { drop_fraction: args.drop_fraction, delay_ms: args.delay_ms };
+/// The command path and the instant the bus is ready: the bridge and drives on `--bus`, or
+/// straight to the simulated tracks.
+fn open_link(args: &HilArgs, faults: Faults) -> Result<(Link, Instant), HilError> {
+    let Some(interface) = &args.bus else {
+        return Ok((Link::Direct(TrackCommand::STOP), Instant::now()));
+    };
     let protocol = args.protocol.kind();
-    let (mut link, origin) = if let Some(interface) = &args.bus {
-        let path = args.bridge_config.clone().unwrap_or_else(|| default_bridge_config(protocol));
-        let mut config = Config::load(&path)?;
-        if config.protocol != protocol {
-            return Err(HilError::ProtocolMismatch { path: path.display().to_string(), found: config.protocol.name(), wanted: protocol.name() });
-        }
-        config.interface = interface.clone();
-        let (link, ready_at) = CanLink::open(config, args.drives, faults, args.seed, Instant::now(), pace_realtime(args.mode))?;
-        (Link::Can(Box::new(link)), ready_at)
-    } else {
-        (Link::Direct(TrackCommand::STOP), Instant::now())
-    };
-    let origin = match args.mode {
-        Mode::Lockstep => origin,
-        Mode::Realtime => Instant::now(),
-    };
-    let mut clock = Clock { mode: args.mode, origin, overruns: 0 };
+    let path = args.bridge_config.clone().unwrap_or_else(|| default_bridge_config(protocol));
+    let mut config = Config::load(&path)?;
+    if config.protocol != protocol {
+        return Err(HilError::ProtocolMismatch { path: path.display().to_string(), found: config.protocol.name(), wanted: protocol.name() });
+    }
+    config.interface = interface.clone();
+    let (link, ready_at) = CanLink::open(config, args.drives, faults, args.seed, Instant::now(), pace_realtime(args.mode))?;
+    Ok((Link::Can(Box::new(link)), ready_at))
+}
 
-    let mut observation: Observation = env.reset(args.seed, Start::Segment(args.segment));
-    let mut episode_return = 0.0;
-    let mut policy_ms = Vec::new();
-    let mut fidelity = CommandFidelity::default();
-    let mut realtime = RealtimeStats::default();
-    // Real time: the action table command of a decision not yet applied, per request.
-    let mut outstanding: u32 = 0;
-    let mut stop: Option<StopReport> = None;
-    let mut last_command_s = 0.0f32;
-    let mut failure: Option<HilError> = None;
-    let (end, went_over, steps) = loop {
-        let step_index = env.info().step;
-        let step_start_s = env.world().time_s();
-        if args.stop_policy_at_step == Some(step_index) && runner.is_running() {
-            runner.stop();
-            stop = Some(StopReport {
-                stopped_at_step: step_index,
-                last_command_s,
-                drives_commanded_zero_after_ms: None,
-                sprockets_below_threshold_after_ms: None,
-                sprocket_rad_s_at_200_ms: None,
-                stopped_below_rad_s: STOPPED_BELOW_RAD_S,
-            });
+/// One episode in progress: the runner's decisions go over the link to the simulated tracks.
+struct Episode<'a> {
+    args: &'a HilArgs,
+    faults: Faults,
+    physics_dt_s: f32,
+    runner: RunnerThread,
+    link: Link,
+    clock: Clock,
+    policy_ms: Vec<f64>,
+    fidelity: CommandFidelity,
+    realtime: RealtimeStats,
+    /// Real time: decisions requested and not yet applied.
+    outstanding: u32,
+    stop: Option<StopReport>,
+    last_command_s: f32,
+    /// A link or runner failure inside a physics step, returned once the step is over.
+    failure: Option<HilError>,
+}
+
+impl Episode<'_> {
+    /// Control steps until the episode ends, or until AFTER_STOP_S after the runner was stopped.
+    fn play(&mut self, env: &mut Env, mut observation: Observation) -> Result<HilOutcome, HilError> {
+        let mut episode_return = 0.0;
+        loop {
+            let step_index = env.info().step;
+            let step_start_s = env.world().time_s();
+            if self.args.stop_policy_at_step == Some(step_index) && self.runner.is_running() {
+                self.runner.stop();
+                self.stop = Some(StopReport {
+                    stopped_at_step: step_index,
+                    last_command_s: self.last_command_s,
+                    drives_commanded_zero_after_ms: None,
+                    sprockets_below_threshold_after_ms: None,
+                    sprocket_rad_s_at_200_ms: None,
+                    stopped_below_rad_s: STOPPED_BELOW_RAD_S,
+                });
+            }
+            if self.runner.is_running() {
+                self.request_decision(observation, step_start_s)?;
+            }
+            let result = env.step_with(|time_s, drive| self.physics_step(time_s, drive));
+            if let Some(e) = self.failure.take() {
+                return Err(e);
+            }
+            episode_return += result.reward;
+            observation = result.observation;
+            let stopped_long_enough = self.stop.is_some_and(|s| result.info.time_s - s.last_command_s >= AFTER_STOP_S);
+            if result.done || stopped_long_enough {
+                let end = result.info.end;
+                return Ok(HilOutcome {
+                    segment: self.args.segment,
+                    seed: self.args.seed,
+                    entry_p_m: env.entry_p_m(),
+                    end,
+                    reached: end == Some(EndReason::ReachedGoal),
+                    went_over: result.info.went_over,
+                    steps: result.info.step,
+                    episode_return,
+                });
+            }
         }
-        if runner.is_running() {
-            if outstanding > 0 {
-                realtime.late_decisions += 1;
-            }
-            runner.request(observation);
-            outstanding += 1;
-            if args.mode == Mode::Lockstep {
-                let decision = runner.wait().ok_or_else(|| HilError::RunnerFailed("the runner thread ended".into()))?;
-                outstanding -= 1;
-                let action = decision.action.map_err(HilError::RunnerFailed)?;
-                policy_ms.push(decision.latency.as_secs_f64() * 1e3);
-                let command = action.track_command();
-                let now = clock.at(step_start_s, physics_dt_s);
-                link.command(command, now)?;
-                last_command_s = step_start_s;
-                fidelity.commands += 1;
-                let followed = link.setpoint();
-                if faults == Faults::default() && followed != command {
-                    fidelity.inexact += 1;
-                }
-                fidelity.max_abs_error_rad_s = fidelity
-                    .max_abs_error_rad_s
-                    .max((followed.right_rad_s - command.right_rad_s).abs())
-                    .max((followed.left_rad_s - command.left_rad_s).abs());
-            }
+    }
+
+    /// Hands the observation to the runner; in lockstep waits for the action and commands it.
+    fn request_decision(&mut self, observation: Observation, step_start_s: f32) -> Result<(), HilError> {
+        if self.outstanding > 0 {
+            self.realtime.late_decisions += 1;
         }
-        let result = env.step_with(|time_s, drive| {
-            if failure.is_some() {
-                return TrackCommand::STOP;
-            }
-            let now = clock.at(time_s, physics_dt_s);
-            if args.mode == Mode::Realtime
-                && outstanding > 0
-                && let Some(decision) = runner.try_take()
-            {
-                outstanding -= 1;
-                policy_ms.push(decision.latency.as_secs_f64() * 1e3);
-                match decision.action {
-                    Ok(action) => {
-                        last_command_s = time_s;
-                        fidelity.commands += 1;
-                        if let Err(e) = link.command(action.track_command(), now) {
-                            failure = Some(e.into());
-                        }
+        self.runner.request(observation);
+        self.outstanding += 1;
+        if self.args.mode != Mode::Lockstep {
+            return Ok(());
+        }
+        let decision = self.runner.wait().ok_or_else(|| HilError::RunnerFailed("the runner thread ended".into()))?;
+        self.outstanding -= 1;
+        let action = decision.action.map_err(HilError::RunnerFailed)?;
+        self.policy_ms.push(decision.latency.as_secs_f64() * 1e3);
+        let command = action.track_command();
+        let now = self.clock.at(step_start_s, self.physics_dt_s);
+        self.link.command(command, now)?;
+        self.last_command_s = step_start_s;
+        self.fidelity.commands += 1;
+        let followed = self.link.setpoint();
+        if self.faults == Faults::default() && followed != command {
+            self.fidelity.inexact += 1;
+        }
+        self.fidelity.max_abs_error_rad_s = self
+            .fidelity
+            .max_abs_error_rad_s
+            .max((followed.right_rad_s - command.right_rad_s).abs())
+            .max((followed.left_rad_s - command.left_rad_s).abs());
+        Ok(())
+    }
+
+    /// One physics step: a real-time decision that has arrived is commanded, the link advances
+    /// to this instant, and its setpoint drives the simulated tracks.
+    fn physics_step(&mut self, time_s: f32, drive: SprocketVelocities) -> TrackCommand {
+        if self.failure.is_some() {
+            return TrackCommand::STOP;
+        }
+        let now = self.clock.at(time_s, self.physics_dt_s);
+        if self.args.mode == Mode::Realtime
+            && self.outstanding > 0
+            && let Some(decision) = self.runner.try_take()
+        {
+            self.outstanding -= 1;
+            self.policy_ms.push(decision.latency.as_secs_f64() * 1e3);
+            match decision.action {
+                Ok(action) => {
+                    self.last_command_s = time_s;
+                    self.fidelity.commands += 1;
+                    if let Err(e) = self.link.command(action.track_command(), now) {
+                        self.failure = Some(e.into());
                     }
-                    Err(e) => failure = Some(HilError::RunnerFailed(e)),
                 }
+                Err(e) => self.failure = Some(HilError::RunnerFailed(e)),
             }
-            let setpoint = match link.advance(now, drive_command(drive)) {
-                Ok(setpoint) => setpoint,
-                Err(e) => {
-                    failure = Some(e.into());
-                    TrackCommand::STOP
-                }
-            };
-            if let Some(stop) = &mut stop {
-                let since_ms = (time_s - stop.last_command_s) * 1e3;
-                if stop.drives_commanded_zero_after_ms.is_none() && setpoint == TrackCommand::STOP {
-                    stop.drives_commanded_zero_after_ms = Some(since_ms);
-                }
-                let fastest = drive.right_rad_s.abs().max(drive.left_rad_s.abs());
-                if stop.sprockets_below_threshold_after_ms.is_none() && fastest < STOPPED_BELOW_RAD_S {
-                    stop.sprockets_below_threshold_after_ms = Some(since_ms);
-                }
-                if stop.sprocket_rad_s_at_200_ms.is_none() && since_ms >= 200.0 {
-                    stop.sprocket_rad_s_at_200_ms = Some(fastest);
-                }
-            }
-            setpoint
+        }
+        let measured = TrackCommand::new(drive.right_rad_s, drive.left_rad_s);
+        let setpoint = self.link.advance(now, measured).unwrap_or_else(|e| {
+            self.failure = Some(e.into());
+            TrackCommand::STOP
         });
-        if let Some(e) = failure.take() {
-            return Err(e);
+        if let Some(stop) = &mut self.stop {
+            stop.observe(time_s, setpoint, drive);
         }
-        episode_return += result.reward;
-        observation = result.observation;
-        let stopped_long_enough = stop.is_some_and(|s| result.info.time_s - s.last_command_s >= AFTER_STOP_S);
-        if result.done || stopped_long_enough {
-            break (result.info.end, result.info.went_over, result.info.step);
+        setpoint
+    }
+
+    /// Stops the bridge (stop frames) and returns the frame counts, on a bus.
+    fn shut_down_link(&mut self, time_s: f32) -> Result<Option<FrameCounts>, HilError> {
+        match &mut self.link {
+            Link::Can(can) => {
+                can.shutdown(self.clock.at(time_s, f32::INFINITY))?;
+                Ok(Some(can.counts()))
+            }
+            Link::Direct(_) => Ok(None),
         }
-    };
-    runner.stop();
-    let frames = match &mut link {
-        Link::Can(can) => {
-            can.shutdown(clock.at(env.world().time_s(), f32::INFINITY))?;
-            Some(can.counts())
+    }
+}
+
+impl StopReport {
+    /// Notes, once each, when the drives were commanded to zero, when the sprockets fell below
+    /// the threshold and how fast they turned 200 ms after the last command.
+    fn observe(&mut self, time_s: f32, setpoint: TrackCommand, drive: SprocketVelocities) {
+        let since_ms = (time_s - self.last_command_s) * 1e3;
+        if self.drives_commanded_zero_after_ms.is_none() && setpoint == TrackCommand::STOP {
+            self.drives_commanded_zero_after_ms = Some(since_ms);
         }
-        Link::Direct(_) => None,
-    };
-    let bus_latencies = match &link {
-        Link::Can(can) => can.latencies().clone(),
-        Link::Direct(_) => BusLatencies::default(),
-    };
-    let board = board_status.map(|status| BoardReport {
-        name: args.board.name(),
-        port: args.port.as_ref().filter(|_| args.runner == RunnerKind::Serial).map(|port| port.display().to_string()),
-        firmware_version: status.identity.firmware_version.map(|part| part.to_string()).join("."),
-        weights_id: format!("{:#010x}", status.identity.weights_id),
-    });
-    Ok(HilReport {
-        policy: policy.path().display().to_string(),
-        precision: policy.precision().name(),
-        runner: args.runner,
-        board,
-        bus: args.bus.clone(),
-        protocol: on_bus.then(|| protocol.name()),
-        drives: args.drives,
-        mode: args.mode,
-        faults,
-        outcome: HilOutcome {
-            segment: args.segment,
-            seed: args.seed,
-            entry_p_m: env.entry_p_m(),
-            end,
-            reached: end == Some(EndReason::ReachedGoal),
-            went_over,
-            steps,
-            episode_return,
-        },
-        latencies: Latencies {
-            policy: LatencySummary::of(&policy_ms),
-            can_command_to_drive: LatencySummary::of(&bus_latencies.command_to_drive_ms),
-            feedback: LatencySummary::of(&bus_latencies.drive_to_bridge_ms),
-        },
-        frames,
-        command_fidelity: fidelity,
-        stop,
-        realtime: (args.mode == Mode::Realtime).then_some(RealtimeStats { overruns: clock.overruns, ..realtime }),
-        wall_s: wall_start.elapsed().as_secs_f64(),
-    })
+        let fastest = drive.right_rad_s.abs().max(drive.left_rad_s.abs());
+        if self.sprockets_below_threshold_after_ms.is_none() && fastest < STOPPED_BELOW_RAD_S {
+            self.sprockets_below_threshold_after_ms = Some(since_ms);
+        }
+        if self.sprocket_rad_s_at_200_ms.is_none() && since_ms >= 200.0 {
+            self.sprocket_rad_s_at_200_ms = Some(fastest);
+        }
+    }
 }
 
 /// The board table's names, as the values `--board` accepts.
@@ -587,7 +652,7 @@ fn value_name(value: &impl clap::ValueEnum) -> String {
 pub fn run(args: &HilArgs) -> Result<(), HilError> {
     let report = run_hil(args)?;
     if let Some(path) = &args.json {
-        write_json(path, &report).map_err(|source| HilError::Write { path: path.display().to_string(), source })?;
+        write_json(path, &report)?;
     }
     let o = &report.outcome;
     println!(

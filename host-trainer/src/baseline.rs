@@ -16,6 +16,11 @@ pub enum Baseline {
 }
 
 impl Baseline {
+    /// The name `--baseline` takes.
+    pub fn name(self) -> String {
+        clap::ValueEnum::to_possible_value(&self).map_or_else(String::new, |value| value.get_name().to_string())
+    }
+
     /// A fresh controller; `seed` only matters for `Random`.
     pub fn controller(self, seed: u64) -> Box<dyn Controller> {
         match self {

@@ -10,7 +10,8 @@ use serde::Serialize;
 
 use crate::baseline::Baseline;
 use crate::env::{EnvError, Segment};
-use crate::eval::{load_scenario, run_episodes, write_json};
+use crate::cli::{ScenarioArg, WriteError, write_json};
+use crate::episodes::run_episodes;
 use crate::scenario::{Scenario, ScenarioError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
@@ -26,9 +27,8 @@ pub struct BenchArgs {
     /// Episodes per segment and thread count (each up to task.max_steps control steps).
     #[arg(long, default_value_t = 8)]
     pub episodes_per_segment: u32,
-    /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
     /// JSON file to write; an existing file keeps its other sections.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -42,8 +42,8 @@ pub enum BenchError {
     Env(#[from] EnvError),
     #[error("cannot build a thread pool: {0}")]
     Pool(#[from] rayon::ThreadPoolBuildError),
-    #[error("cannot write {path}: {source}")]
-    Write { path: String, source: std::io::Error },
+    #[error(transparent)]
+    Write(#[from] WriteError),
     #[error("{path} exists but is not a JSON object: {message}")]
     Existing { path: String, message: String },
 }
@@ -61,7 +61,7 @@ pub fn measure(scenario: &Scenario, threads: usize, episodes_per_segment: u32) -
 }
 
 pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
-    let scenario = load_scenario(args.scenario.as_deref())?;
+    let scenario = args.scenario.load()?;
     let results = [1, 2].map(|threads| measure(&scenario, threads, args.episodes_per_segment));
     let mut sim = Vec::new();
     for r in results {
@@ -84,9 +84,10 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
             },
             Err(_) => serde_json::Map::new(),
         };
-        doc.insert("sim".into(), serde_json::to_value(&sim).map_err(|e| BenchError::Write { path: shown.clone(), source: std::io::Error::other(e) })?);
-        doc.insert("dqn".into(), serde_json::to_value(dqn).map_err(|e| BenchError::Write { path: shown.clone(), source: std::io::Error::other(e) })?);
-        write_json(path, &doc).map_err(|source| BenchError::Write { path: shown, source })?;
+        let unwritable = |e: serde_json::Error| WriteError { path: path.clone(), source: std::io::Error::other(e) };
+        doc.insert("sim".into(), serde_json::to_value(&sim).map_err(unwritable)?);
+        doc.insert("dqn".into(), serde_json::to_value(dqn).map_err(unwritable)?);
+        write_json(path, &doc)?;
     }
     Ok(())
 }

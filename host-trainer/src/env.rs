@@ -15,7 +15,7 @@ use serde::Serialize;
 use crate::randomize::{Draw, RandomizeError, standard_normal};
 use crate::scenario::{Scenario, ScenarioError};
 use crate::sim::world::SimError;
-use crate::sim::motor::DriveState;
+use crate::sim::motor::SprocketVelocities;
 use crate::sim::{RobotState, SimWorld, SpherePlacement};
 
 /// The paper's ranges of the sphere's lateral entry point p, in fractions of W.
@@ -351,7 +351,7 @@ impl Env {
 
     /// [`Env::step`] with a track command that may change every physics step: `command_at(time_s,
     /// drive)` is asked before each one (host-in-the-loop: the drives follow what arrives over CAN).
-    pub fn step_with(&mut self, mut command_at: impl FnMut(f32, DriveState) -> TrackCommand) -> StepResult {
+    pub fn step_with(&mut self, mut command_at: impl FnMut(f32, SprocketVelocities) -> TrackCommand) -> StepResult {
         if self.end.is_some() {
             return StepResult { observation: self.observed, reward: 0.0, done: true, info: self.info() };
         }

@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use crate::baseline::OpenLoop;
 use crate::env::{Env, Start};
-use crate::eval::{load_scenario, write_json};
+use crate::cli::{ScenarioArg, write_json};
 use crate::record::record_episode;
 
 /// Blocks of one held action in a script.
@@ -33,10 +33,9 @@ const SCORE_PER_M_BEHIND: f64 = 1000.0;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct FeasibilityArgs {
-    /// Physical scenario (TOML); its nominal world is searched (ranges are not drawn). Default:
-    /// the built-in one (scenarios/default.toml).
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    // Its nominal world is searched: a `[randomize]` section's ranges are not drawn.
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
     /// The sphere's lateral entry point p on the belly [m] (0: the centre line, D3's middle).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub entry_p: f32,
@@ -188,7 +187,7 @@ fn blend<const N: usize>(probabilities: &mut [f64; N], chosen: impl Iterator<Ite
 }
 
 pub fn search(args: &FeasibilityArgs) -> Result<FeasibilityReport, Box<dyn std::error::Error>> {
-    let scenario = load_scenario(args.scenario.as_deref())?.nominal();
+    let scenario = args.scenario.load()?.nominal();
     Env::new(scenario.clone())?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut distribution = Distribution::uniform();
@@ -232,7 +231,7 @@ pub fn run(args: &FeasibilityArgs) -> Result<(), Box<dyn std::error::Error>> {
     }
     let report = search(args)?;
     if let Some(path) = &args.json {
-        write_json(path, &report).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        write_json(path, &report)?;
     }
     println!(
         "{} after {} episodes (sphere radius {} m, p = {:+.3} m); best script {} ended {} after {} steps, went over {}",
@@ -253,7 +252,7 @@ mod tests {
     use super::*;
 
     fn args(rounds: u32) -> FeasibilityArgs {
-        FeasibilityArgs { scenario: None, entry_p: 0.0, rounds, population: 48, seed: 1, json: None }
+        FeasibilityArgs { scenario: ScenarioArg::default(), entry_p: 0.0, rounds, population: 48, seed: 1, json: None }
     }
 
     #[test]
@@ -264,7 +263,7 @@ mod tests {
         // The script it prints replays the same episode.
         let script = OpenLoop::parse(&report.best_script).unwrap();
         let mut env = Env::new(crate::scenario::Scenario::default()).unwrap();
-        let outcome = crate::eval::run_episode(&mut env, &mut { script }, crate::env::Segment::D3, 0, Start::EntryP(0.0));
+        let outcome = crate::episodes::run_episode(&mut env, &mut { script }, crate::env::Segment::D3, 0, Start::EntryP(0.0));
         assert!(outcome.reached_goal() && outcome.went_over && outcome.steps == report.best.steps);
     }
 

@@ -8,18 +8,14 @@ use policy_core::{Action, Observation};
 
 use crate::env::{Env, Segment, Start};
 use crate::controller::Controller;
-use crate::eval::{episode_seed, run_episode};
+use crate::episodes::{episode_seed, run_episode};
 use crate::scenario::Scenario;
-use crate::trained::default_policy_path;
+use crate::cli::PolicyFileArgs;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct GoldenArgs {
-    /// Policy weights file (without it: the shipped policy).
-    #[arg(long)]
-    pub policy: Option<PathBuf>,
-    /// With the shipped policy: its int8 file.
-    #[arg(long, conflicts_with = "policy")]
-    pub int8: bool,
+    #[command(flatten)]
+    pub policy: PolicyFileArgs,
     /// Segment of the sphere's entry point p (D1-D5).
     #[arg(long, default_value = "D3")]
     pub segment: Segment,
@@ -48,7 +44,7 @@ impl Controller for Recording<'_> {
 }
 
 pub fn run(args: &GoldenArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let path = args.policy.clone().unwrap_or_else(|| default_policy_path(args.int8));
+    let path = args.policy.path();
     let weights = std::fs::read(&path).map_err(|e| format!("cannot read policy file {}: {e}", path.display()))?;
     let mut recording = Recording(Recorder::new(&weights).map_err(|e| format!("policy file {}: {e}", path.display()))?);
     let mut env = Env::new(Scenario::default())?;

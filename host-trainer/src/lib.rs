@@ -2,9 +2,11 @@
 
 pub mod baseline;
 pub mod bench;
+pub mod cli;
 pub mod controller;
 pub mod dqn;
 pub mod env;
+pub mod episodes;
 pub mod eval;
 pub mod feasibility;
 pub mod golden;

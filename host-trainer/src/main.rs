@@ -20,7 +20,7 @@ enum Command {
     Robustness(robustness::RobustnessArgs),
     /// Run one episode per listed segment: trajectory CSV, pictures and a 3D page.
     Replay(replay::ReplayArgs),
-    /// Search action sequences for one that goes over the sphere: is this world climbable at all?
+    /// Search action sequences for one that goes over the sphere: is this world climbable at all? (The scenario's nominal world: ranges are not drawn.)
     Feasibility(feasibility::FeasibilityArgs),
     /// Measure the simulation's speed on 1 and 2 threads.
     Bench(bench::BenchArgs),

@@ -8,7 +8,7 @@ use policy_core::{FloatNetwork, Network};
 
 use crate::dqn::export::{action_agreement, calibration_inputs};
 use crate::env::{Env, Segment};
-use crate::eval::load_scenario;
+use crate::cli::ScenarioArg;
 use crate::trained::default_policy_path;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -22,9 +22,9 @@ pub struct QuantiseArgs {
     /// int8 file to write (default: the shipped int8 file).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Scenario of the calibration episodes (TOML); default: the built-in one.
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    // The calibration episodes' world.
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
 }
 
 pub fn run(args: &QuantiseArgs) -> Result<(), Box<dyn std::error::Error>> {
@@ -33,7 +33,7 @@ pub fn run(args: &QuantiseArgs) -> Result<(), Box<dyn std::error::Error>> {
     let bytes = std::fs::read(&path).map_err(|e| format!("cannot read policy file {}: {e}", path.display()))?;
     let f32_net = Network::from_bytes(&bytes).map_err(|e| format!("policy file {}: {e}", path.display()))?;
     let float = FloatNetwork::from_network(&f32_net).ok_or_else(|| format!("{} is not an f32 policy file", path.display()))?;
-    let mut env = Env::new(load_scenario(args.scenario.as_deref())?)?;
+    let mut env = Env::new(args.scenario.load()?)?;
     let calibration = calibration_inputs(&mut env, &f32_net, &Segment::ALL, args.seed)?;
     let int8_bytes = float.quantise(&calibration)?;
     let int8_net = Network::from_bytes(&int8_bytes)?;

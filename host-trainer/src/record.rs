@@ -2,7 +2,7 @@
 
 use policy_core::{Action, Observation};
 
-use crate::controller::Controller;
+use crate::controller::{Controller, play_episode};
 use crate::env::{Env, Info, Start};
 
 /// The state at one control step and the action taken from it (`None` at the end).
@@ -16,19 +16,13 @@ pub struct Frame {
 
 /// Runs one episode and keeps every control step's state.
 pub fn record_episode(env: &mut Env, controller: &mut dyn Controller, seed: u64, start: Start) -> Vec<Frame> {
-    controller.reset();
-    let mut observation = env.reset(seed, start);
-    let mut frames = vec![Frame { observation, info: env.info(), action: None, reward: 0.0 }];
-    loop {
-        let action = controller.act(&observation);
+    let first = env.reset(seed, start);
+    let mut frames = vec![Frame { observation: first, info: env.info(), action: None, reward: 0.0 }];
+    play_episode(env, controller, first, |action, result| {
         if let Some(last) = frames.last_mut() {
             last.action = Some(action);
         }
-        let result = env.step(action);
-        observation = result.observation;
-        frames.push(Frame { observation, info: result.info, action: None, reward: result.reward });
-        if result.done {
-            return frames;
-        }
-    }
+        frames.push(Frame { observation: result.observation, info: result.info, action: None, reward: result.reward });
+    });
+    frames
 }

@@ -11,10 +11,8 @@ use policy_core::N_ACTIONS;
 use rapier3d::glamx::Quat;
 use rapier3d::math::Vector;
 
-use crate::baseline::{Baseline, OpenLoop, ScriptError};
 use crate::env::{Env, EnvError, Info, Segment, Start};
-use crate::controller::Controller;
-use crate::eval::load_scenario;
+use crate::cli::{CommandError, ControllerArgs, ScenarioArg, WriteError, write_json};
 use crate::page::replay::EpisodeView;
 use crate::record::{Frame, record_episode};
 use crate::scenario::{Scenario, ScenarioError};
@@ -51,18 +49,8 @@ pub fn trajectory_csv(frames: &[Frame]) -> String {
 #[derive(Debug, Clone, clap::Args)]
 #[command(group = clap::ArgGroup::new("output").required(true).multiple(true).args(["out", "html"]))]
 pub struct ReplayArgs {
-    /// Without --baseline, --script or --policy: the shipped trained policy.
-    #[arg(long, value_enum, conflicts_with = "policy")]
-    pub baseline: Option<Baseline>,
-    /// Trained policy file (f32 or int8 weights).
-    #[arg(long, conflicts_with = "script")]
-    pub policy: Option<PathBuf>,
-    /// With the shipped policy: its int8 file.
-    #[arg(long, conflicts_with_all = ["policy", "baseline", "script"])]
-    pub int8: bool,
-    /// Open-loop action script instead of a baseline, e.g. "3x20,7x150".
-    #[arg(long, conflicts_with = "baseline")]
-    pub script: Option<String>,
+    #[command(flatten)]
+    pub controller: ControllerArgs,
     /// Segment of the sphere's entry point, or a list (D1,D3,D5): one episode each.
     #[arg(long, value_delimiter = ',', default_value = "D3")]
     pub segment: Vec<Segment>,
@@ -72,9 +60,8 @@ pub struct ReplayArgs {
     /// Use this p [m] instead of drawing one from the segment.
     #[arg(long)]
     pub entry_p: Option<f32>,
-    /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub scenario: ScenarioArg,
     /// Output folder for trajectory.csv, top_view.png, side_view.png, actions.png (one folder
     /// per segment inside it when several are listed).
     #[arg(long)]
@@ -91,11 +78,9 @@ pub enum ReplayError {
     #[error(transparent)]
     Env(#[from] EnvError),
     #[error(transparent)]
-    Script(#[from] ScriptError),
+    Controller(#[from] CommandError),
     #[error(transparent)]
-    Policy(#[from] crate::trained::TrainedPolicyError),
-    #[error("cannot write {path}: {source}")]
-    Write { path: String, source: std::io::Error },
+    Write(#[from] WriteError),
     #[error(transparent)]
     NoFont(#[from] crate::picture::NoFont),
     #[error("drawing {path} failed: {message}")]
@@ -103,19 +88,13 @@ pub enum ReplayError {
 }
 
 pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
-    let scenario = load_scenario(args.scenario.as_deref())?;
+    let scenario = args.scenario.load()?;
     let mut env = Env::new(scenario.clone())?;
-    let (mut controller, name): (Box<dyn Controller>, String) = match (&args.script, args.baseline) {
-        (Some(script), _) => (Box::new(OpenLoop::parse(script)?), format!("script {script}")),
-        (None, Some(baseline)) => (baseline.controller(args.seed), crate::eval::controller_name(Some(baseline), None, false)),
-        (None, None) => {
-            let path = args.policy.clone().unwrap_or_else(|| crate::trained::default_policy_path(args.int8));
-            let file = crate::trained::PolicyFile::load(&path)?;
-            (Box::new(file.controller()), crate::eval::controller_name(None, args.policy.as_deref(), args.int8))
-        }
-    };
+    let factory = args.controller.factory()?;
+    let name = args.controller.name();
     let mut views = Vec::new();
     for &segment in &args.segment {
+        let mut controller = factory(segment, args.seed);
         let start = args.entry_p.map_or(Start::Segment(segment), Start::EntryP);
         let frames = record_episode(&mut env, controller.as_mut(), args.seed, start);
         let title = format!("{name}, {segment}, p = {:+.3} m", env.entry_p_m());
@@ -134,7 +113,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), ReplayError> {
         views.push(EpisodeView::new(segment.to_string(), title, env.episode_scenario(), &frames));
     }
     if let Some(path) = &args.html {
-        crate::page::replay::write(path, &views).map_err(|source| ReplayError::Write { path: path.display().to_string(), source })?;
+        crate::page::replay::write(path, &views).map_err(|source| WriteError { path: path.to_path_buf(), source })?;
         println!("wrote {}", path.display());
     }
     if let Some(out) = &args.out {
@@ -148,7 +127,7 @@ fn write_episode_files(dir: &Path, env: &Env, frames: &[Frame], title: &str) -> 
     write_replay(dir, env.episode_scenario(), frames, title)?;
     if let Some(draw) = env.draw() {
         let path = dir.join("draw.json");
-        crate::eval::write_json(&path, draw).map_err(|source| ReplayError::Write { path: path.display().to_string(), source })?;
+        write_json(&path, draw)?;
         let values: Vec<String> = draw.values.iter().map(|(k, v)| format!("{k} = {v:.4}")).collect();
         println!("drawn world: {}, command latency {} steps", values.join(", "), draw.command_latency_steps);
     }
@@ -157,9 +136,9 @@ fn write_episode_files(dir: &Path, env: &Env, frames: &[Frame], title: &str) -> 
 
 /// Writes trajectory.csv, top_view.png, side_view.png and actions.png into `dir`.
 pub fn write_replay(dir: &Path, scenario: &Scenario, frames: &[Frame], title: &str) -> Result<(), ReplayError> {
-    std::fs::create_dir_all(dir).map_err(|source| ReplayError::Write { path: dir.display().to_string(), source })?;
+    std::fs::create_dir_all(dir).map_err(|source| WriteError { path: dir.to_path_buf(), source })?;
     let csv_path = dir.join("trajectory.csv");
-    std::fs::write(&csv_path, trajectory_csv(frames)).map_err(|source| ReplayError::Write { path: csv_path.display().to_string(), source })?;
+    std::fs::write(&csv_path, trajectory_csv(frames)).map_err(|source| WriteError { path: csv_path.to_path_buf(), source })?;
     crate::picture::register_font()?;
     let outline = RobotOutline::new(scenario);
     draw_view(&dir.join("top_view.png"), scenario, frames, &outline, View::Top, title)?;

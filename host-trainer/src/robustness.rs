@@ -11,7 +11,8 @@ use serde::Serialize;
 
 use crate::env::Segment;
 use crate::controller::ControllerFactory;
-use crate::eval::{EvalReport, load_scenario_or, run_episodes, write_json};
+use crate::cli::{ControllerArgs, RandomizedScenarioArg, write_json};
+use crate::episodes::{EvalReport, run_episodes};
 use crate::randomize::Randomization;
 use crate::scenario::Scenario;
 
@@ -72,7 +73,7 @@ pub struct ExtremeReport {
     /// Lowest and mean per-segment goal rate.
     pub worst_reached: f64,
     pub mean_reached: f64,
-    pub segments: Vec<crate::eval::SegmentReport>,
+    pub segments: Vec<crate::episodes::SegmentReport>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -120,18 +121,11 @@ impl RobustnessReport {
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct RobustnessArgs {
-    /// A baseline instead of a trained policy (`forward` shows how much of each world is easy).
-    #[arg(long, value_enum, conflicts_with_all = ["policy", "int8"])]
-    pub baseline: Option<crate::baseline::Baseline>,
-    /// Trained policy file (default: the shipped f32 policy).
-    #[arg(long)]
-    pub policy: Option<PathBuf>,
-    /// With the shipped policy: its int8 file.
-    #[arg(long, conflicts_with = "policy")]
-    pub int8: bool,
-    /// Randomised scenario whose ranges give the extremes (default: scenarios/randomized.toml).
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub controller: ControllerArgs,
+    // Its `[randomize]` ranges give the extremes.
+    #[command(flatten)]
+    pub scenario: RandomizedScenarioArg,
     /// Starts per segment in each extreme world.
     #[arg(long, default_value_t = 40)]
     pub episodes_per_segment: u32,
@@ -151,18 +145,18 @@ pub struct RobustnessArgs {
 }
 
 pub fn run(args: &RobustnessArgs) -> Result<(), Box<dyn std::error::Error>> {
-    let scenario = load_scenario_or(args.scenario.as_deref(), Scenario::randomized)?;
+    let scenario = args.scenario.load()?;
     if scenario.randomize.is_none() {
-        return Err(format!("scenario {} has no [randomize] section: there are no extremes to try", args.scenario.as_deref().map_or("(built-in)".into(), |p| p.display().to_string())).into());
+        return Err(format!("scenario {} has no [randomize] section: there are no extremes to try", args.scenario.name()).into());
     }
-    let factory = crate::eval::controller_factory(args.baseline, args.policy.as_deref(), args.int8)?;
+    let factory = args.controller.factory()?;
     let worlds = match &args.sweep {
         Some(key) => sweep(&scenario, key, args.points)?,
         None => single_extremes(&scenario),
     };
     let report = measure_worlds(worlds, args.episodes_per_segment, args.seed, &factory)?;
     if let Some(json) = &args.json {
-        write_json(json, &report).map_err(|e| format!("cannot write {}: {e}", json.display()))?;
+        write_json(json, &report)?;
     }
     print!("{}", report.table());
     Ok(())

@@ -8,6 +8,7 @@ use policy_core::FloatNetwork;
 use crate::dqn::export::{self, RunSummary, write_policy_files};
 use crate::dqn::{DqnConfig, TrainSpec, Trainer, mirror_network};
 use crate::env::{Env, Segment};
+use crate::cli::{RandomizedScenarioArg, WriteError, write_json};
 use crate::scenario::Scenario;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -15,9 +16,8 @@ pub struct TrainArgs {
     /// DQN hyperparameters (TOML); the built-in defaults are configs/dqn.toml, the paper's own configs/paper.toml.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Physical scenario (TOML); default: the built-in randomised one (scenarios/randomized.toml).
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub scenario: RandomizedScenarioArg,
     /// `all`: one network over D1-D5. A list such as `D1,D2,D3`: one network per segment (the
     /// paper); D4 and D5 are then the mirror images of D2 and D1 unless listed themselves.
     #[arg(long, default_value = "all")]
@@ -66,8 +66,8 @@ pub enum TrainCommandError {
     Env(#[from] crate::env::EnvError),
     #[error("cannot read {path}: {source}")]
     Read { path: String, source: std::io::Error },
-    #[error("cannot write {path}: {source}")]
-    Write { path: String, source: std::io::Error },
+    #[error(transparent)]
+    Write(#[from] WriteError),
     #[error("--seeds trains one network over all segments: use it with --segments all")]
     SeedsNeedAll,
     #[error(transparent)]
@@ -113,7 +113,7 @@ pub fn run(args: &TrainArgs) -> Result<(), TrainCommandError> {
         config.episodes = episodes;
     }
     config.validate()?;
-    let scenario = crate::eval::load_scenario_or(args.scenario.as_deref(), Scenario::randomized)?;
+    let scenario = args.scenario.load()?;
     match args.segments.parse::<SegmentPlan>()? {
         SegmentPlan::All if !args.seeds.is_empty() => train_seeds(args, &config, &scenario)?,
         SegmentPlan::All => {
@@ -206,8 +206,8 @@ pub struct SeedRow {
     pub env_steps_per_s: f64,
     pub selected_episode: Option<u64>,
     /// The run's training scenario, held-out starts: the pick.
-    pub randomized: Vec<crate::eval::SegmentReport>,
-    pub nominal: Vec<crate::eval::SegmentReport>,
+    pub randomized: Vec<crate::episodes::SegmentReport>,
+    pub nominal: Vec<crate::episodes::SegmentReport>,
     /// Lowest per-segment goal rates.
     pub randomized_worst_reached: f64,
     pub nominal_worst_reached: f64,
@@ -254,33 +254,33 @@ fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Res
         .expect("--seeds lists at least one seed");
     for file in [export::F32_FILE, export::INT8_FILE] {
         let (from, to) = (best.dir.join(file), args.out.join(file));
-        std::fs::copy(&from, &to).map_err(|source| TrainCommandError::Write { path: to.display().to_string(), source })?;
+        std::fs::copy(&from, &to).map_err(|source| WriteError { path: to.clone(), source })?;
     }
     let table = SeedTable { starts_per_segment: args.pick_starts_per_segment, best_seed: best.seed, seeds_meeting_nominal_target: rows.iter().filter(|r| r.meets_nominal_target).count(), rows };
     let path = args.out.join("seeds.json");
-    crate::eval::write_json(&path, &table).map_err(|source| TrainCommandError::Write { path: path.display().to_string(), source })?;
+    write_json(&path, &table)?;
     print!("{}", seed_table_text(&table));
     Ok(())
 }
 
 /// The f32 policy in `path` on the held-out starts of `scenario`.
-fn held_out_report(scenario: &Scenario, path: &std::path::Path, starts: u32) -> Result<Vec<crate::eval::SegmentReport>, TrainCommandError> {
+fn held_out_report(scenario: &Scenario, path: &std::path::Path, starts: u32) -> Result<Vec<crate::episodes::SegmentReport>, TrainCommandError> {
     let factory = crate::trained::PolicyFile::load(path)?.controller_factory();
-    let outcomes = crate::eval::run_episodes(scenario, &Segment::ALL, starts, SEED_PICK_EVAL_SEED, &factory)?;
-    Ok(crate::eval::EvalReport::from_outcomes(&Segment::ALL, &outcomes).segments)
+    let outcomes = crate::episodes::run_episodes(scenario, &Segment::ALL, starts, SEED_PICK_EVAL_SEED, &factory)?;
+    Ok(crate::episodes::EvalReport::from_outcomes(&Segment::ALL, &outcomes).segments)
 }
 
-fn worst_reached(segments: &[crate::eval::SegmentReport]) -> f64 {
+fn worst_reached(segments: &[crate::episodes::SegmentReport]) -> f64 {
     segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).fold(1.0, f64::min)
 }
 
-fn mean_reached(segments: &[crate::eval::SegmentReport]) -> f64 {
+fn mean_reached(segments: &[crate::episodes::SegmentReport]) -> f64 {
     segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).sum::<f64>() / segments.len().max(1) as f64
 }
 
 /// The per-seed table as text: goal rate per segment, randomised and nominal.
 pub fn seed_table_text(table: &SeedTable) -> String {
-    let rates = |segments: &[crate::eval::SegmentReport]| segments.iter().map(|s| format!("{:>4}", s.reached)).collect::<Vec<_>>().join("");
+    let rates = |segments: &[crate::episodes::SegmentReport]| segments.iter().map(|s| format!("{:>4}", s.reached)).collect::<Vec<_>>().join("");
     let mut out = format!("seed  randomized D1-D5 reached   nominal D1-D5 reached   wall_s  steps/s  (of {} starts per segment)\n", table.starts_per_segment);
     for r in &table.rows {
         let mark = if r.seed == table.best_seed { " <- shipped" } else { "" };

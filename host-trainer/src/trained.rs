@@ -9,14 +9,14 @@ use policy_core::{Action, Network, Observation, Policy, Precision, STACK_LEN, We
 use crate::env::Segment;
 use crate::controller::Controller;
 
-/// The shipped all-segment policy (f32): the default of `eval`, `replay` and the demos.
-pub const DEFAULT_POLICY_F32: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default.postcard");
-/// Its int8 twin (`--int8`).
-pub const DEFAULT_POLICY_INT8: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default-int8.postcard");
+/// The shipped all-segment policy file of `precision`: the default of `eval`, `replay` and the demos.
+pub fn shipped_policy(precision: Precision) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(precision.shipped_policy_path())
+}
 
-/// The shipped policy file for the requested precision.
+/// The shipped policy file for the requested precision (`--int8`).
 pub fn default_policy_path(int8: bool) -> PathBuf {
-    PathBuf::from(if int8 { DEFAULT_POLICY_INT8 } else { DEFAULT_POLICY_F32 })
+    shipped_policy(if int8 { Precision::Int8 } else { Precision::F32 })
 }
 
 #[derive(Debug, thiserror::Error)]

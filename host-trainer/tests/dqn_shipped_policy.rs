@@ -8,7 +8,7 @@
 
 use host_trainer::baseline::Baseline;
 use host_trainer::env::{Env, Segment, Start};
-use host_trainer::eval::{EvalReport, episode_seed, run_episode, run_episodes};
+use host_trainer::episodes::{EvalReport, episode_seed, run_episode, run_episodes};
 use host_trainer::robustness;
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::{PolicyFile, default_policy_path};
@@ -35,7 +35,7 @@ fn eval(scenario: &Scenario, file: &PolicyFile, starts: u32) -> EvalReport {
     EvalReport::from_outcomes(&Segment::ALL, &run_episodes(scenario, &Segment::ALL, starts, EVAL_SEED, &factory).unwrap())
 }
 
-fn rates(report: &EvalReport, count: impl Fn(&host_trainer::eval::SegmentReport) -> u32) -> Vec<f64> {
+fn rates(report: &EvalReport, count: impl Fn(&host_trainer::episodes::SegmentReport) -> u32) -> Vec<f64> {
     report.segments.iter().map(|s| count(s) as f64 / s.episodes as f64).collect()
 }
 

@@ -6,11 +6,11 @@ use host_trainer::baseline::RandomController;
 use host_trainer::dqn::{DqnConfig, TRAINING_PAGE, TrainSpec, Trainer};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::controller::Controller;
-use host_trainer::eval::{episode_seed, run_episode};
+use host_trainer::episodes::{episode_seed, run_episode};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::TrainedController;
 use policy_core::mirror::ENTRY_P_FIELD;
-use policy_core::{FloatNetwork, Network, OBS_LEN, STACK_LEN, Symmetry};
+use policy_core::{FloatNetwork, Network, OBS_LEN, Precision, STACK_LEN, Symmetry};
 
 fn scratch_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("dqn-test-{name}-{}", std::process::id()));
@@ -150,7 +150,7 @@ fn a_symmetric_run_learns_every_start_as_the_p_le_0_half() {
 
 /// A trained network to start from: the shipped one.
 fn shipped_policy() -> PathBuf {
-    PathBuf::from(host_trainer::trained::DEFAULT_POLICY_F32)
+    host_trainer::trained::shipped_policy(Precision::F32)
 }
 
 #[test]
@@ -173,7 +173,7 @@ fn a_policy_file_that_does_not_fit_the_config_is_refused_by_name() {
         let config = DqnConfig { symmetry, init_policy: Some(init), ..small_config(1) };
         Trainer::new(spec(config, dir.clone(), false)).err().expect("refused").to_string()
     };
-    let int8 = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/default-int8.postcard"));
+    let int8 = host_trainer::trained::shipped_policy(Precision::Int8);
     assert!(refusal(int8, Symmetry::Mirror).contains("int8 file"));
     assert!(refusal(shipped_policy(), Symmetry::None).contains("has symmetry Mirror"));
     let missing = dir.join("missing.postcard");
@@ -195,7 +195,7 @@ fn several_seeds_are_trained_judged_on_held_out_starts_and_the_best_is_copied() 
     std::fs::write(&config_path, "episodes = 6\nwarmup_steps = 200\nbatch_size = 16\nreplay_capacity = 5000\nparallel_envs = 3\nselect_every_episodes = 0\ncheckpoint_every_episodes = 6\n").unwrap();
     let args = host_trainer::train::TrainArgs {
         config: Some(config_path),
-        scenario: None,
+        scenario: Default::default(),
         segments: "all".into(),
         out: dir.clone(),
         resume: false,

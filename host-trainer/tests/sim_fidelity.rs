@@ -7,7 +7,7 @@
 use host_trainer::baseline::{Baseline, OpenLoop};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::controller::Controller;
-use host_trainer::eval::{EvalReport, episode_seed, run_episodes};
+use host_trainer::episodes::{EvalReport, episode_seed, run_episodes};
 use host_trainer::record::record_episode;
 use host_trainer::scenario::Scenario;
 use host_trainer::sim::{SimWorld, SpherePlacement};
@@ -19,7 +19,7 @@ use serde_json::{Value, json};
 /// episodes and keeps the suite's simulated time to minutes.
 const EPISODES_PER_SEGMENT: u32 = 40;
 const SEED: u64 = 2024;
-/// Drive-turn-drive scripts the probe's search (`sim_probe climb_search`, PROBE_LEADS=20) found
+/// Drive-turn-drive scripts a search over drive-turn-drive scripts found
 /// going over: drive onto the sphere (2 s), spin (3) or pivot (5, 7) briefly so the sphere moves
 /// off the belly's centre line and the robot tilts onto one track, then drive. The outcome is
 /// sensitive to rounding (it differs between builds with and without FMA), so the test tries these

@@ -13,7 +13,7 @@ mod common;
 use common::{Rng, paper_network, random_input};
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
 use policy_core::golden::Golden;
-use policy_core::{Network, OBS_LEN, Observation, Policy};
+use policy_core::{Network, OBS_LEN, Observation, Policy, Precision};
 
 /// A policy over `bytes`, with `transposed` attached if given.
 fn policy<'a>(bytes: &'a [u8], transposed: Option<&'a [u8]>) -> Policy<'a> {
@@ -49,10 +49,11 @@ fn decision(c: &mut Criterion) {
     decisions(c, "decision_stand_in", &net.encode().unwrap(), &net.quantise(&calibration).unwrap(), &observations);
 
     // The episodes run on as one: two episode starts in 202 steps barely change what the stack holds.
-    let read = |name: &str| std::fs::read(format!("{}/../host-trainer/policies/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let golden = read("default.golden");
+    let shipped = |precision: Precision| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(precision.shipped_policy_path());
+    let read = |path: std::path::PathBuf| std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let golden = read(shipped(Precision::F32).with_extension("golden"));
     let observations: Vec<Observation> = Golden::from_bytes(&golden).unwrap().steps().map(|step| step.observation).collect();
-    decisions(c, "decision_shipped", &read("default.postcard"), &read("default-int8.postcard"), &observations);
+    decisions(c, "decision_shipped", &read(shipped(Precision::F32)), &read(shipped(Precision::Int8)), &observations);
 }
 
 #[cfg(target_arch = "x86_64")]

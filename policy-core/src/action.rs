@@ -34,6 +34,52 @@ impl TrackCommand {
     }
 }
 
+/// Which track. Numbered as a [`TrackCommand`] lists them (right, left), so arrays `[_; 2]`
+/// index by side.
+///
+/// ```
+/// use policy_core::{Side, TrackCommand};
+/// assert_eq!(Side::Left.of(TrackCommand::new(2.0, -2.0)), -2.0);
+/// assert_eq!(Side::Left.y_sign(), 1.0); // robot frame: y points left
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Side {
+    Right = 0,
+    Left = 1,
+}
+
+impl Side {
+    pub const BOTH: [Side; 2] = [Side::Right, Side::Left];
+
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Side::Right => "right",
+            Side::Left => "left",
+        }
+    }
+
+    /// This side's sprocket velocity in a command.
+    pub const fn of(self, command: TrackCommand) -> f32 {
+        match self {
+            Side::Right => command.right_rad_s,
+            Side::Left => command.left_rad_s,
+        }
+    }
+
+    /// Lateral sign in the robot frame (x forward, y left, z up).
+    pub const fn y_sign(self) -> f32 {
+        match self {
+            Side::Right => -1.0,
+            Side::Left => 1.0,
+        }
+    }
+}
+
 /// One of the paper's 9 actions (Section III, "action"), numbered as in the paper.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[repr(u8)]

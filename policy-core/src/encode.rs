@@ -5,6 +5,7 @@ use alloc::vec::Vec;
 use crate::mirror::Symmetry;
 use crate::network::Network;
 use crate::observation::OBS_LEN;
+use crate::stand_in::Rng;
 use crate::weights::{Blob, Body, FORMAT_VERSION, LayerBody, MAGIC, MAX_LAYERS, Precision, WeightsError, encode_body};
 
 /// A dense layer in f32, weights output-major: `weights[j * d_in + i]`.
@@ -378,4 +379,150 @@ fn quantised_multiplier(real: f64) -> (i32, u8) {
     }
     let q = libm::round(m * (1u64 << 31) as f64).clamp((1u64 << 30) as f64, i32::MAX as f64) as i32;
     (q, shift as u8)
+}
+
+/// Stand-in networks and inputs for tests, benchmarks and firmware images before a policy is
+/// trained (deterministic: the same seed gives the same bytes everywhere).
+impl FloatNetwork {
+    /// He-uniform layers (what burn and PyTorch initialise ReLU networks with), small biases and a
+    /// non-trivial input normalisation: a network with a trained one's size and value ranges.
+    /// `sizes[0]` must be a multiple of the observation length.
+    pub fn stand_in(seed: u64, sizes: &[usize]) -> FloatNetwork {
+        let mut rng = Rng::new(seed);
+        let layers = sizes
+            .windows(2)
+            .map(|w| {
+                let (d_in, d_out) = (w[0], w[1]);
+                let bound = libm::sqrtf(6.0 / d_in as f32);
+                DenseLayer {
+                    d_in,
+                    d_out,
+                    weights: (0..d_in * d_out).map(|_| rng.uniform() * bound).collect(),
+                    bias: (0..d_out).map(|_| rng.uniform() * 0.1).collect(),
+                }
+            })
+            .collect();
+        FloatNetwork {
+            stack_len: sizes[0] / OBS_LEN,
+            symmetry: crate::Symmetry::None,
+            input_offset: (0..sizes[0]).map(|_| rng.uniform() * 0.2).collect(),
+            input_scale: (0..sizes[0]).map(|_| 1.0 + rng.uniform() * 0.5).collect(),
+            layers,
+        }
+    }
+
+    /// A raw network input whose normalised values are roughly standard normal.
+    pub fn stand_in_input(&self, rng: &mut Rng) -> Vec<f32> {
+        self.input_offset.iter().zip(&self.input_scale).map(|(o, s)| o + rng.normal() / s).collect()
+    }
+}
+
+/// What a [`Network`] makes of encoded files: its weight copies and where its blobs lie.
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::N_ACTIONS;
+    use crate::network::WeightsCopyError;
+    use crate::stand_in::PAPER_SIZES;
+    use crate::weights::BLOB_ALIGN;
+    use alloc::vec;
+
+    /// Word-aligned storage for a blob, as firmware flash gives it.
+    fn aligned(bytes: &[u8]) -> Vec<u32> {
+        bytes.chunks(4).map(|c| c.iter().rev().fold(0u32, |w, &b| w << 8 | b as u32)).collect()
+    }
+
+    fn as_bytes(words: &[u32]) -> &[u8] {
+        // SAFETY: u32 has no padding and any byte pattern is a valid u8.
+        unsafe { core::slice::from_raw_parts(words.as_ptr().cast(), words.len() * 4) }
+    }
+
+    #[test]
+    fn widened_weights_give_the_same_outputs_and_are_checked_against_the_file() {
+        // Odd widths too: each layer's part is padded to a word.
+        for sizes in [PAPER_SIZES.to_vec(), alloc::vec![OBS_LEN * 10, 7, 5, N_ACTIONS]] {
+            let float = FloatNetwork::stand_in(3, &sizes);
+            let mut rng = Rng::new(5);
+            let inputs: Vec<Vec<f32>> = (0..20).map(|_| float.stand_in_input(&mut rng)).collect();
+            let bytes = float.quantise(&inputs).unwrap();
+            let plain = Network::from_bytes(&bytes).unwrap();
+            let words = aligned(&plain.widened_weights().unwrap());
+            let blob = as_bytes(&words);
+            let mut widened = plain.clone();
+            widened.attach_widened(blob).unwrap();
+            for input in &inputs {
+                assert_eq!(widened.q_values_int8(input).unwrap(), plain.q_values_int8(input).unwrap());
+            }
+
+            let mut shifted = words.clone();
+            shifted.push(0);
+            let second_layer = (2 * sizes[0] * sizes[1]).next_multiple_of(4);
+            let mut corrupted = words.clone();
+            corrupted[(second_layer + 6) / 4] ^= 1 << 16;
+            let mut refused = plain.clone();
+            assert_eq!(refused.attach_widened(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
+            assert_eq!(refused.attach_widened(&as_bytes(&shifted)[2..blob.len() + 2]), Err(WeightsCopyError::Misaligned));
+            assert_eq!(refused.attach_widened(as_bytes(&corrupted)), Err(WeightsCopyError::Mismatch { layer: 1, index: 3 }));
+            let f32_bytes = float.encode().unwrap();
+            assert_eq!(Network::from_bytes(&f32_bytes).unwrap().attach_widened(blob), Err(WeightsCopyError::Precision { needs: Precision::Int8 }));
+            // Nothing was attached by the refusals: still the file's weights.
+            assert!(refused.layers().iter().all(|l| l.copy.is_empty()));
+        }
+    }
+
+
+    #[test]
+    fn transposed_weights_are_the_columns_and_are_checked_against_the_file() {
+        let sizes = [OBS_LEN * 10, 7, 5, N_ACTIONS];
+        let float = FloatNetwork::stand_in(3, &sizes);
+        let bytes = float.encode().unwrap();
+        let plain = Network::from_bytes(&bytes).unwrap();
+        let blob = plain.transposed_weights().unwrap();
+        // Every layer after the first, input-major: value (i, j) of a part is weight j * d_in + i.
+        let expected: Vec<u8> = float.layers[1..]
+            .iter()
+            .flat_map(|l| (0..l.d_in).flat_map(move |i| (0..l.d_out).flat_map(move |j| l.weights[j * l.d_in + i].to_le_bytes())))
+            .collect();
+        assert_eq!(blob, expected);
+        let mut transposed = plain.clone();
+        transposed.attach_transposed(&blob).unwrap();
+        let mut rng = Rng::new(5);
+        for _ in 0..20 {
+            let input = float.stand_in_input(&mut rng);
+            assert_eq!(transposed.q_values(&input).unwrap().map(f32::to_bits), plain.q_values(&input).unwrap().map(f32::to_bits));
+        }
+
+        let mut corrupted = blob.clone();
+        corrupted[4 * 7 * 5 + 4 * 3 + 1] ^= 1;
+        let mut refused = plain.clone();
+        assert_eq!(refused.attach_transposed(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
+        assert_eq!(refused.attach_transposed(&corrupted), Err(WeightsCopyError::Mismatch { layer: 2, index: 3 }));
+        let int8_bytes = float.quantise(&[float.stand_in_input(&mut rng)]).unwrap();
+        assert_eq!(Network::from_bytes(&int8_bytes).unwrap().attach_transposed(&blob), Err(WeightsCopyError::Precision { needs: Precision::F32 }));
+        assert_eq!(plain.widened_weights(), Err(WeightsCopyError::Precision { needs: Precision::Int8 }));
+        // Nothing was attached by the refusals: still the file's weights.
+        assert!(refused.layers().iter().all(|l| l.copy.is_empty()));
+    }
+
+    #[test]
+    fn every_blob_starts_word_aligned_in_the_file() {
+        let sizes = [OBS_LEN * 10, 7, 5, N_ACTIONS];
+        let layers = sizes
+            .windows(2)
+            .map(|w| DenseLayer { d_in: w[0], d_out: w[1], weights: vec![0.25; w[0] * w[1]], bias: vec![0.5; w[1]] })
+            .collect();
+        let net = FloatNetwork { stack_len: 10, symmetry: crate::Symmetry::None, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
+        let calibration = [vec![1.0f32; sizes[0]]];
+        for bytes in [net.encode().unwrap(), net.quantise(&calibration).unwrap()] {
+            let decoded = Network::from_bytes(&bytes).unwrap();
+            let offset = |blob: &[u8]| (blob.as_ptr() as usize - bytes.as_ptr() as usize) % BLOB_ALIGN;
+            assert_eq!(offset(decoded.input_offset), 0);
+            assert_eq!(offset(decoded.input_scale), 0);
+            for layer in decoded.layers() {
+                for blob in [layer.weights, layer.bias, layer.multiplier, layer.shift] {
+                    assert_eq!(offset(blob), 0, "{layer:?}");
+                }
+            }
+        }
+    }
 }

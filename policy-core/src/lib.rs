@@ -24,7 +24,7 @@ pub mod stack;
 pub mod stand_in;
 pub mod weights;
 
-pub use action::{ACTION_TABLE, Action, N_ACTIONS, TRACK_SPEED_RAD_S, TrackCommand};
+pub use action::{ACTION_TABLE, Action, N_ACTIONS, Side, TRACK_SPEED_RAD_S, TrackCommand};
 #[cfg(feature = "alloc")]
 pub use encode::{DenseLayer, FloatNetwork, QuantiseError};
 pub use nalgebra;

@@ -12,13 +12,13 @@ use crate::weights::{self, Body, Field, MAX_LAYERS, MAX_WIDTH, Precision, Weight
 pub struct Layer<'a> {
     pub d_in: usize,
     pub d_out: usize,
-    weights: &'a [u8],
-    bias: &'a [u8],
-    multiplier: &'a [u8],
-    shift: &'a [u8],
+    pub(crate) weights: &'a [u8],
+    pub(crate) bias: &'a [u8],
+    pub(crate) multiplier: &'a [u8],
+    pub(crate) shift: &'a [u8],
     /// The weights as an attached `WeightsCopy` lays them out (int8: widened to i16; f32:
     /// input-major), checked equal to the file's; empty if none.
-    copy: &'a [u8],
+    pub(crate) copy: &'a [u8],
 }
 
 /// Shapes only: the arrays are tens of kilobytes.
@@ -53,8 +53,8 @@ pub struct Network<'a> {
     precision: Precision,
     symmetry: Symmetry,
     stack_len: usize,
-    input_offset: &'a [u8],
-    input_scale: &'a [u8],
+    pub(crate) input_offset: &'a [u8],
+    pub(crate) input_scale: &'a [u8],
     input_quant_scale: f32,
     output_scale: f32,
     layers: heapless::Vec<Layer<'a>, MAX_LAYERS>,
@@ -608,126 +608,5 @@ mod tests {
         }
         let naive: f64 = x.iter().zip(&w).map(|(&a, &b)| a as f64 * b as f64).sum();
         assert!((crate::f32_kernel::dot(&row, &x) as f64 - naive).abs() < 1e-5);
-    }
-}
-
-#[cfg(all(test, feature = "alloc"))]
-mod widened_tests {
-    use super::*;
-    use crate::encode::FloatNetwork;
-    use crate::stand_in::{PAPER_SIZES, Rng};
-    use alloc::vec::Vec;
-
-    /// Word-aligned storage for a blob, as firmware flash gives it.
-    fn aligned(bytes: &[u8]) -> Vec<u32> {
-        bytes.chunks(4).map(|c| c.iter().rev().fold(0u32, |w, &b| w << 8 | b as u32)).collect()
-    }
-
-    fn as_bytes(words: &[u32]) -> &[u8] {
-        // SAFETY: u32 has no padding and any byte pattern is a valid u8.
-        unsafe { core::slice::from_raw_parts(words.as_ptr().cast(), words.len() * 4) }
-    }
-
-    #[test]
-    fn widened_weights_give_the_same_outputs_and_are_checked_against_the_file() {
-        // Odd widths too: each layer's part is padded to a word.
-        for sizes in [PAPER_SIZES.to_vec(), alloc::vec![OBS_LEN * 10, 7, 5, N_ACTIONS]] {
-            let float = FloatNetwork::stand_in(3, &sizes);
-            let mut rng = Rng::new(5);
-            let inputs: Vec<Vec<f32>> = (0..20).map(|_| float.stand_in_input(&mut rng)).collect();
-            let bytes = float.quantise(&inputs).unwrap();
-            let plain = Network::from_bytes(&bytes).unwrap();
-            let words = aligned(&plain.widened_weights().unwrap());
-            let blob = as_bytes(&words);
-            let mut widened = plain.clone();
-            widened.attach_widened(blob).unwrap();
-            for input in &inputs {
-                assert_eq!(widened.q_values_int8(input).unwrap(), plain.q_values_int8(input).unwrap());
-            }
-
-            let mut shifted = words.clone();
-            shifted.push(0);
-            let second_layer = (2 * sizes[0] * sizes[1]).next_multiple_of(4);
-            let mut corrupted = words.clone();
-            corrupted[(second_layer + 6) / 4] ^= 1 << 16;
-            let mut refused = plain.clone();
-            assert_eq!(refused.attach_widened(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
-            assert_eq!(refused.attach_widened(&as_bytes(&shifted)[2..blob.len() + 2]), Err(WeightsCopyError::Misaligned));
-            assert_eq!(refused.attach_widened(as_bytes(&corrupted)), Err(WeightsCopyError::Mismatch { layer: 1, index: 3 }));
-            let f32_bytes = float.encode().unwrap();
-            assert_eq!(Network::from_bytes(&f32_bytes).unwrap().attach_widened(blob), Err(WeightsCopyError::Precision { needs: Precision::Int8 }));
-            // Nothing was attached by the refusals: still the file's weights.
-            assert!(refused.layers().iter().all(|l| l.copy.is_empty()));
-        }
-    }
-}
-
-#[cfg(all(test, feature = "alloc"))]
-mod transposed_tests {
-    use super::*;
-    use crate::encode::FloatNetwork;
-    use crate::stand_in::Rng;
-    use alloc::vec::Vec;
-
-    #[test]
-    fn transposed_weights_are_the_columns_and_are_checked_against_the_file() {
-        let sizes = [OBS_LEN * 10, 7, 5, N_ACTIONS];
-        let float = FloatNetwork::stand_in(3, &sizes);
-        let bytes = float.encode().unwrap();
-        let plain = Network::from_bytes(&bytes).unwrap();
-        let blob = plain.transposed_weights().unwrap();
-        // Every layer after the first, input-major: value (i, j) of a part is weight j * d_in + i.
-        let expected: Vec<u8> = float.layers[1..]
-            .iter()
-            .flat_map(|l| (0..l.d_in).flat_map(move |i| (0..l.d_out).flat_map(move |j| l.weights[j * l.d_in + i].to_le_bytes())))
-            .collect();
-        assert_eq!(blob, expected);
-        let mut transposed = plain.clone();
-        transposed.attach_transposed(&blob).unwrap();
-        let mut rng = Rng::new(5);
-        for _ in 0..20 {
-            let input = float.stand_in_input(&mut rng);
-            assert_eq!(transposed.q_values(&input).unwrap().map(f32::to_bits), plain.q_values(&input).unwrap().map(f32::to_bits));
-        }
-
-        let mut corrupted = blob.clone();
-        corrupted[4 * 7 * 5 + 4 * 3 + 1] ^= 1;
-        let mut refused = plain.clone();
-        assert_eq!(refused.attach_transposed(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
-        assert_eq!(refused.attach_transposed(&corrupted), Err(WeightsCopyError::Mismatch { layer: 2, index: 3 }));
-        let int8_bytes = float.quantise(&[float.stand_in_input(&mut rng)]).unwrap();
-        assert_eq!(Network::from_bytes(&int8_bytes).unwrap().attach_transposed(&blob), Err(WeightsCopyError::Precision { needs: Precision::F32 }));
-        assert_eq!(plain.widened_weights(), Err(WeightsCopyError::Precision { needs: Precision::Int8 }));
-        // Nothing was attached by the refusals: still the file's weights.
-        assert!(refused.layers().iter().all(|l| l.copy.is_empty()));
-    }
-}
-
-#[cfg(all(test, feature = "alloc"))]
-mod alignment_tests {
-    use super::*;
-    use crate::encode::{DenseLayer, FloatNetwork};
-    use alloc::vec;
-
-    #[test]
-    fn every_blob_starts_word_aligned_in_the_file() {
-        let sizes = [OBS_LEN * 10, 7, 5, N_ACTIONS];
-        let layers = sizes
-            .windows(2)
-            .map(|w| DenseLayer { d_in: w[0], d_out: w[1], weights: vec![0.25; w[0] * w[1]], bias: vec![0.5; w[1]] })
-            .collect();
-        let net = FloatNetwork { stack_len: 10, symmetry: crate::Symmetry::None, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
-        let calibration = [vec![1.0f32; sizes[0]]];
-        for bytes in [net.encode().unwrap(), net.quantise(&calibration).unwrap()] {
-            let decoded = Network::from_bytes(&bytes).unwrap();
-            let offset = |blob: &[u8]| (blob.as_ptr() as usize - bytes.as_ptr() as usize) % weights::BLOB_ALIGN;
-            assert_eq!(offset(decoded.input_offset), 0);
-            assert_eq!(offset(decoded.input_scale), 0);
-            for layer in decoded.layers() {
-                for blob in [layer.weights, layer.bias, layer.multiplier, layer.shift] {
-                    assert_eq!(offset(blob), 0, "{layer:?}");
-                }
-            }
-        }
     }
 }

@@ -37,6 +37,19 @@ pub enum Precision {
 }
 
 impl Precision {
+    /// The shipped policy's weights file of this precision, relative to the repository root: the
+    /// default of `eval`, `replay`, `hil` and the firmware build, and what the tests replay.
+    ///
+    /// ```
+    /// assert_eq!(policy_core::Precision::Int8.shipped_policy_path(), "host-trainer/policies/default-int8.postcard");
+    /// ```
+    pub const fn shipped_policy_path(self) -> &'static str {
+        match self {
+            Precision::F32 => "host-trainer/policies/default.postcard",
+            Precision::Int8 => "host-trainer/policies/default-int8.postcard",
+        }
+    }
+
     /// The name used everywhere a precision is spelled out: image folders, cargo features,
     /// reports.
     ///

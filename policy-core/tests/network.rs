@@ -189,8 +189,9 @@ proptest! {
 /// for bit.
 #[test]
 fn shipped_policy_with_transposed_weights_replays_its_golden_file() {
-    let read = |name: &str| std::fs::read(format!("{}/../host-trainer/policies/{name}", env!("CARGO_MANIFEST_DIR"))).unwrap();
-    let (weights, golden) = (read("default.postcard"), read("default.golden"));
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(Precision::F32.shipped_policy_path());
+    let read = |path: std::path::PathBuf| std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (weights, golden) = (read(path.clone()), read(path.with_extension("golden")));
     let golden = policy_core::golden::Golden::from_bytes(&golden).unwrap();
     golden.check_weights(&weights).unwrap();
     let blob = Network::from_bytes(&weights).unwrap().transposed_weights().unwrap();

@@ -10,7 +10,7 @@ use firmware_host::fixtures::{TEST_NETWORK_SEED, WeightsOrigin, select_weights, 
 use firmware_host::board::Board;
 use firmware_host::qemu::{QemuPty, image_path};
 use host_trainer::env::{Env, Segment, Start};
-use host_trainer::eval::{EpisodeOutcome, run_episode};
+use host_trainer::episodes::{EpisodeOutcome, run_episode};
 use hil::{HilArgs, HilReport, run_hil};
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::PolicyFile;
@@ -187,7 +187,7 @@ fn lockstep_firmware_runner_over_vcan_matches_eval() {
 #[test]
 #[ignore = "needs vcan0 and firmware images built with the shipped policy: scripts/ci/60-hil.sh"]
 fn full_d3_episode_through_firmware_can_and_drives_reaches_the_goal() {
-    let shipped = Path::new(REPO).join(firmware_host::fixtures::shipped_weights_path(Precision::Int8));
+    let shipped = Path::new(REPO).join(Precision::Int8.shipped_policy_path());
     assert!(shipped.exists(), "the full D3 chain needs the shipped policy {}", shipped.display());
     // A seed the policy solves in simulation: the chain must solve it too.
     let seed = (0..20u64)

@@ -7,6 +7,8 @@ use std::path::{Path, PathBuf};
 use policy_core::Symmetry;
 use serde::{Deserialize, Serialize};
 
+use crate::env::Info;
+
 /// Loss between Q(s, a) and its TD target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -166,6 +168,17 @@ pub enum ConfigError {
     Parse { path: String, source: toml::de::Error },
     #[error("DQN config value {name} = {value} is out of range: {rule}")]
     OutOfRange { name: &'static str, value: String, rule: &'static str },
+}
+
+impl DqnConfig {
+    /// The reward the learner stores for one step, shaped by this config: with
+    /// `require_went_over`, reaching the goal round the sphere pays the terminal penalty instead
+    /// of the reward (the paper's reward pays both alike); then times `reward_scale`.
+    pub fn learned_reward(&self, reward: f32, info: &Info, done: bool, terminal_reward: f32) -> f32 {
+        let went_around = done && info.reached_goal() && !info.went_over;
+        let reward = if went_around && self.require_went_over { reward - 2.0 * terminal_reward } else { reward };
+        reward * self.reward_scale
+    }
 }
 
 impl DqnConfig {

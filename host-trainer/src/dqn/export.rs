@@ -9,7 +9,7 @@ use super::config::DqnConfig;
 use super::metrics::{self, recent_summary};
 use super::trainer::{CALIBRATE_SEED_SALT, TrainOutcome, derived_seed};
 use crate::env::{Env, Segment, Start};
-use crate::eval::run_episode;
+use crate::episodes::run_episode;
 use crate::trained::TrainedController;
 
 /// Greedy episodes per segment whose visited state stacks calibrate the int8 activation ranges.

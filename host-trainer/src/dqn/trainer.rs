@@ -5,6 +5,18 @@
 //! the buffer and the acting copy is re-exported. Both halves share rayon's pool, so collection
 //! and learning keep every core busy; nothing depends on thread timing, so a seed gives the same
 //! run on any machine. Episode k always runs in slot k mod `parallel_envs`.
+//!
+//! The algorithm, in the order CleanRL's `dqn.py` reads (each hyperparameter is a key of
+//! `config.rs`, explained in `configs/dqn.toml`):
+//! - collect: [`Trainer::round`] steps every slot epsilon-greedily (`Collect::choose`), with
+//!   the shaped reward (`DqnConfig::learned_reward`) and n-step returns (`emit`);
+//! - store: `Trainer::store` pushes them into the replay buffer ([`ReplayBuffer`]);
+//! - learn, `updates_per_env_step` times per step: sample a batch (`ReplayBuffer::sample_into`),
+//!   TD targets from the target network, double DQN optional (`agent::td_targets`), the Huber
+//!   or MSE loss and one Adam step ([`Agent::update`]);
+//! - sync: the target network copies the online one every `target_sync_episodes`
+//!   ([`Trainer::run`]); every `select_every_episodes` the greedy network is judged on held-out
+//!   starts and the best kept (`Trainer::select`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -23,7 +35,7 @@ use super::metrics::{EpisodeRecord, METRICS_FILE, MetricsLog, SelectionRecord, r
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{Env, Info, Segment, Start};
-use crate::eval::run_episodes;
+use crate::episodes::run_episodes;
 use crate::scenario::Scenario;
 use crate::trained::TrainedController;
 
@@ -288,9 +300,8 @@ impl Collect<'_> {
         ep.stack.push(&result.observation);
         ep.episode_return += result.reward;
         ep.actions.push(action.index() as u8);
-        let went_around = result.done && result.info.reached_goal() && !result.info.went_over;
-        let learned_reward = if went_around && c.require_went_over { result.reward - 2.0 * self.terminal_reward } else { result.reward };
-        ep.pending.push_back((state, action.index() as u8, learned_reward * c.reward_scale));
+        let learned_reward = c.learned_reward(result.reward, &result.info, result.done, self.terminal_reward);
+        ep.pending.push_back((state, action.index() as u8, learned_reward));
         emit(c, ep, result.done, out);
         result.done.then_some(result.info)
     }
@@ -535,22 +546,18 @@ impl Trainer {
 
     /// One round: collection in every slot and the learner's updates at once, then the merge.
     fn round(&mut self, c: &DqnConfig, wall_before: f64, started: &Instant) -> Result<(), TrainError> {
-        let updates = if self.run.normaliser.is_some() {
-            let due = self.run.update_carry + c.updates_per_env_step * self.run.last_round_steps as f64;
-            self.run.update_carry = due.fract();
-            due as u64
-        } else {
-            0
-        };
+        let updates = self.updates_due(c);
         let network = acting_network(&self.run)?;
         let collect = Collect { config: c, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref() };
         let (slots, agent, replay, sample_rng, batch) = (&mut self.slots, &mut self.agent, &self.run.replay, &mut self.sample_rng, &mut self.batch);
         let round_start = Instant::now();
         let ((outputs, collect_s), (loss, learn_s)) = rayon::join(
+            // Collect: every slot steps its world epsilon-greedily with the acting network.
             || {
                 let outputs = slots.par_iter_mut().map(|slot| collect.run_slot(slot, c.steps_per_env_per_round)).collect::<Vec<_>>();
                 (outputs, round_start.elapsed().as_secs_f64())
             },
+            // Learn: sample a batch, TD targets from the target network, loss, one Adam step.
             || {
                 let learn_start = Instant::now();
                 let mut loss_sum = 0.0f64;
@@ -568,7 +575,27 @@ impl Trainer {
         let round_steps: u64 = outputs.iter().map(|o| o.steps).sum();
         self.run.env_steps += round_steps;
         self.run.last_round_steps = round_steps;
-        let wall_s = wall_before + started.elapsed().as_secs_f64();
+        self.store(outputs, loss, wall_before + started.elapsed().as_secs_f64());
+        self.start_learning_once_warm(c);
+        if self.run.normaliser.is_some() {
+            self.run.acting = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
+        }
+        Ok(())
+    }
+
+    /// Gradient updates this round: `updates_per_env_step` times the last round's steps (the
+    /// fraction carried over), none before learning starts.
+    fn updates_due(&mut self, c: &DqnConfig) -> u64 {
+        if self.run.normaliser.is_none() {
+            return 0;
+        }
+        let due = self.run.update_carry + c.updates_per_env_step * self.run.last_round_steps as f64;
+        self.run.update_carry = due.fract();
+        due as u64
+    }
+
+    /// Store: the round's transitions into the replay buffer, its finished episodes into the log.
+    fn store(&mut self, outputs: Vec<SlotOutput>, loss: f32, wall_s: f64) {
         for output in outputs {
             for t in &output.transitions {
                 self.run.replay.push(Transition { state: &t.state, action: t.action, reward: t.reward, discount: t.discount, next_state: &t.next_state });
@@ -592,19 +619,21 @@ impl Trainer {
                 self.run.episode += 1;
             }
         }
-        if self.run.normaliser.is_none() && self.run.env_steps >= c.warmup_steps && self.run.replay.len() >= c.batch_size {
-            let normaliser = match c.normalisation {
-                NormalisationKind::Physical => Normaliser::physical(STACK_LEN),
-                NormalisationKind::Warmup => Normaliser::from_frames(self.run.replay.newest_frames(OBS_LEN), STACK_LEN),
-            };
-            self.agent.set_normaliser(normaliser.clone());
-            self.agent.sync_target();
-            self.run.normaliser = Some(normaliser);
+    }
+
+    /// After `warmup_steps` of random actions: fix the input normalisation and sync the target
+    /// network, so learning starts.
+    fn start_learning_once_warm(&mut self, c: &DqnConfig) {
+        if self.run.normaliser.is_some() || self.run.env_steps < c.warmup_steps || self.run.replay.len() < c.batch_size {
+            return;
         }
-        if self.run.normaliser.is_some() {
-            self.run.acting = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
-        }
-        Ok(())
+        let normaliser = match c.normalisation {
+            NormalisationKind::Physical => Normaliser::physical(STACK_LEN),
+            NormalisationKind::Warmup => Normaliser::from_frames(self.run.replay.newest_frames(OBS_LEN), STACK_LEN),
+        };
+        self.agent.set_normaliser(normaliser.clone());
+        self.agent.sync_target();
+        self.run.normaliser = Some(normaliser);
     }
 
     /// Greedy episodes on the held-out selection starts (the training scenario, every range at

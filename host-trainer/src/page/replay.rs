@@ -3,12 +3,12 @@
 
 use std::path::Path;
 
-use policy_core::Action;
+use policy_core::{Action, Side};
 
 use super::Page;
 use crate::record::Frame;
 use crate::scenario::Scenario;
-use crate::sim::geometry::{self, Side};
+use crate::sim::geometry;
 
 /// One episode as the 3D page draws it: the robot's shapes in its own frame, and per control
 /// step its pose, the sphere's position, the action, the reward and whether it has gone over.

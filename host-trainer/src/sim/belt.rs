@@ -5,7 +5,7 @@
 use rapier3d::math::Vector;
 use rapier3d::prelude::{ColliderHandle, ContactModificationContext, PhysicsHooks};
 
-use super::geometry::Side;
+use policy_core::Side;
 
 /// The two track colliders and their current belt speeds (belt surface speed relative to the
 /// body, positive drives the robot forward).

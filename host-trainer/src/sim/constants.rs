@@ -20,9 +20,10 @@ pub const BELLY_LENGTH_M: f32 = 0.36;
 /// Belly bottom above the tracks' ground plane. Smaller than the sphere's diameter, so a sphere
 /// under the belly lifts the tracks: that is what makes driving straight fail. It also decides
 /// where the start pose rests on the sphere: with 0.03 m the sphere sits under the front of the
-/// belly, 0.12 m ahead of the origin. Tuned with tests/sim_probe.rs: 0.04 m put the sphere under
-/// the centre of mass at the start, the robot toppled sideways and driving straight succeeded in
-/// 95% of D3 starts; 0.02 m left the robot unable to climb over at all (it only went around).
+/// belly, 0.12 m ahead of the origin. Tuned with the probes of docs/simulation.md: 0.04 m put
+/// the sphere under the centre of mass at the start, the robot toppled sideways and driving
+/// straight succeeded in 95% of D3 starts; 0.02 m left the robot unable to climb over at all (it
+/// only went around).
 pub const BELLY_GAP_M: f32 = 0.03;
 /// Height of the body box (belly bottom is at `BELLY_GAP_M`, top at this height).
 pub const BODY_HEIGHT_M: f32 = 0.12;
@@ -36,7 +37,7 @@ pub const ROBOT_MASS_KG: f32 = 3.0;
 /// rear). The paper's failure is the sphere rolling before the centre of gravity passes the
 /// contact point. Straight driving then rocks on the sphere until the step limit; from the middle
 /// (0.0 m) the rocking tipped the robot onto one track and over in 8% of 800 D3 starts, from
-/// -0.005 m in 3.3%, from -0.01 m in 2.3% (`sim_probe variant_search`). Forward of the middle
+/// -0.005 m in 3.3%, from -0.01 m in 2.3% (`eval --baseline forward` on variants). Forward of the middle
 /// (+0.03 m, +0.05 m) straight driving succeeded outright; at -0.02 m no climb got over at all.
 /// The DQN learns on neither side of this value alike: from random weights it learned nothing at
 /// -0.01 m, and fine-tuning the policy trained at 0.0 m lost more than it gained there; at
@@ -49,7 +50,7 @@ pub const COM_X_M: f32 = -0.005;
 /// -0.067 m they kept traction until the sphere was under the centre of mass, the robot then
 /// tipped sideways onto one track and climbed without turning (forward-only reached the goal in
 /// about 20% of D3 starts); at -0.080 m they slip first, with the sphere still ahead of it, and
-/// the robot slides back (6% of 300 D3 starts, `sim_probe segment_rates`).
+/// the robot slides back (6% of 300 D3 starts, `eval --baseline forward`).
 pub const COM_Z_M: f32 = -0.080;
 /// The paper's track friction coefficient.
 pub const TRACK_FRICTION: f32 = 0.85;
@@ -69,7 +70,7 @@ pub const SPHERE_FRICTION: f32 = 0.85;
 /// it a nudged sphere rolls metres away). 8 /s stops a sphere rolling at 0.04 m/s within 5 mm,
 /// and damps the robot's rocking where its rear tracks slip: with 3 /s the rocking carried the
 /// sphere back under the centre of mass in 10% of 300 D3 starts with straight driving, 6% with 8 /s
-/// (`sim_probe segment_rates`); turning first still climbs over (`sim_probe climb_search`).
+/// (`eval --baseline forward`); turning first still climbs over (a search over turn-then-drive scripts, now `feasibility`).
 pub const SPHERE_ROLLING_DAMPING_PER_S: f32 = 8.0;
 /// Ground friction (`ground.friction`); pairs combine with `min`, so the track-ground pair has the track's 0.85.
 pub const GROUND_FRICTION: f32 = 1.0;

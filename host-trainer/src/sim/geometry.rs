@@ -1,5 +1,6 @@
 //! The colliders of a scenario's robot: the track and body shapes, their friction and inertia.
 
+use policy_core::Side;
 use rapier3d::math::Vector;
 use rapier3d::prelude::{ActiveHooks, ColliderBuilder, CoefficientCombineRule};
 
@@ -7,23 +8,6 @@ use crate::scenario::RobotParams;
 
 /// Points on each rounded end of a track's convex hull.
 const TRACK_END_SEGMENTS: usize = 8;
-
-/// Which track.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Side {
-    Left,
-    Right,
-}
-
-impl Side {
-    /// Lateral sign in the robot frame (y points left).
-    pub fn y_sign(self) -> f32 {
-        match self {
-            Side::Left => 1.0,
-            Side::Right => -1.0,
-        }
-    }
-}
 
 /// A track's side profile in the robot's x-z plane: a stadium (two half-discs round the sprocket
 /// axles joined by straight runs), from the front bottom, counter-clockwise in the x-z plane

@@ -6,11 +6,11 @@ use rapier3d::prelude::{
     CoefficientCombineRule, ColliderBuilder, FrictionModel, MassProperties, PhysicsWorld, RigidBodyBuilder, RigidBodyHandle,
 };
 
-use policy_core::TrackCommand;
+use policy_core::{Side, TrackCommand};
 
 use super::belt::TrackBelts;
-use super::geometry::{self, Side};
-use super::motor::{DriveState, MotorModel};
+use super::geometry;
+use super::motor::{SprocketVelocities, MotorModel};
 use super::sphere;
 use crate::scenario::Scenario;
 
@@ -61,7 +61,7 @@ pub struct SimWorld {
     robot: RigidBodyHandle,
     sphere: RigidBodyHandle,
     motor: MotorModel,
-    drive: DriveState,
+    drive: SprocketVelocities,
     sprocket_radius_m: f32,
     dt_s: f32,
     time_s: f32,
@@ -126,7 +126,7 @@ impl SimWorld {
             robot,
             sphere,
             motor: MotorModel { time_constant_s: robot_params.motor_time_constant_s, max_rad_s: robot_params.motor_max_rad_s },
-            drive: DriveState::default(),
+            drive: SprocketVelocities::default(),
             sprocket_radius_m: robot_params.sprocket_radius_m,
             dt_s: 1.0 / scenario.physics.rate_hz,
             time_s: 0.0,
@@ -170,7 +170,7 @@ impl SimWorld {
     }
 
     /// Current sprocket speeds (after the motor lag).
-    pub fn drive(&self) -> DriveState {
+    pub fn drive(&self) -> SprocketVelocities {
         self.drive
     }
 
