@@ -9,7 +9,7 @@ use crate::{cia402, native, odrive};
 use std::time::{Duration, Instant};
 
 /// One frame of `protocol` in words, or why it does not decode.
-pub fn describe(frame: &RawFrame, protocol: ProtocolKind) -> Result<String, crate::DecodeError> {
+pub fn describe(frame: &RawFrame, protocol: ProtocolKind) -> Result<String, crate::frame::DecodeError> {
     Ok(match protocol {
         ProtocolKind::Native => format!("{:?}", native::Message::decode(frame)?),
         ProtocolKind::Odrive => format!("{:?}", odrive::Message::decode(frame)?),

@@ -15,6 +15,7 @@ use crate::baseline::OpenLoop;
 use crate::env::{Env, Start};
 use crate::cli::{ScenarioArg, write_json};
 use crate::record::record_episode;
+use crate::scenario::Scenario;
 
 /// Blocks of one held action in a script.
 const BLOCKS: usize = 12;
@@ -33,9 +34,14 @@ const SCORE_PER_M_BEHIND: f64 = 1000.0;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct FeasibilityArgs {
-    // Its nominal world is searched: a `[randomize]` section's ranges are not drawn.
+    // Its nominal world is searched, or with --draws worlds drawn from its `[randomize]` ranges.
     #[command(flatten)]
     pub scenario: ScenarioArg,
+    /// Search this many worlds drawn from the scenario's `[randomize]` ranges (robot, sphere,
+    /// ground, start pose; noise and latency do not act on an open-loop script) instead of its
+    /// nominal world, and report how many are climbable.
+    #[arg(long)]
+    pub draws: Option<u32>,
     /// The sphere's lateral entry point p on the belly [m] (0: the centre line, D3's middle).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub entry_p: f32,
@@ -186,8 +192,49 @@ fn blend<const N: usize>(probabilities: &mut [f64; N], chosen: impl Iterator<Ite
     }
 }
 
+/// One drawn world and what the search found in it.
+#[derive(Debug, Clone, Serialize)]
+pub struct DrawnWorld {
+    /// `section.key` -> the drawn value.
+    pub values: std::collections::BTreeMap<String, f32>,
+    pub report: FeasibilityReport,
+}
+
+/// The search over worlds drawn from a randomised scenario.
+#[derive(Debug, Clone, Serialize)]
+pub struct DrawsReport {
+    pub entry_p_m: f32,
+    pub climbable: u32,
+    pub drawn: u32,
+    pub worlds: Vec<DrawnWorld>,
+}
+
+/// Salt of the world draws, apart from the search's own seed.
+const DRAW_SEED_SALT: u64 = 0x4452_4157_0000_0000;
+
+/// The search in the scenario's nominal world.
 pub fn search(args: &FeasibilityArgs) -> Result<FeasibilityReport, Box<dyn std::error::Error>> {
-    let scenario = args.scenario.load()?.nominal();
+    search_world(&args.scenario.load()?.nominal(), args)
+}
+
+/// The search in each of `draws` worlds drawn from the scenario's ranges (deterministic by seed).
+pub fn search_draws(args: &FeasibilityArgs, draws: u32) -> Result<DrawsReport, Box<dyn std::error::Error>> {
+    let scenario = args.scenario.load()?;
+    let Some(randomize) = &scenario.randomize else {
+        return Err(format!("--draws: scenario {} has no [randomize] section to draw from", args.scenario.name()).into());
+    };
+    let mut worlds = Vec::new();
+    for k in 0..draws {
+        let draw = randomize.draw(&mut ChaCha8Rng::seed_from_u64(args.seed ^ DRAW_SEED_SALT ^ u64::from(k)));
+        let report = search_world(&scenario.with_draw(&draw), args)?;
+        eprintln!("world {k}: {} after {} episodes", if report.found { "climbable" } else { "no climb" }, report.episodes);
+        worlds.push(DrawnWorld { values: draw.values, report });
+    }
+    let climbable = worlds.iter().filter(|w| w.report.found).count() as u32;
+    Ok(DrawsReport { entry_p_m: args.entry_p, climbable, drawn: draws, worlds })
+}
+
+fn search_world(scenario: &Scenario, args: &FeasibilityArgs) -> Result<FeasibilityReport, Box<dyn std::error::Error>> {
     Env::new(scenario.clone())?;
     let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut distribution = Distribution::uniform();
@@ -229,6 +276,14 @@ pub fn run(args: &FeasibilityArgs) -> Result<(), Box<dyn std::error::Error>> {
     if args.rounds == 0 || args.population == 0 {
         return Err("--rounds and --population must be at least 1".into());
     }
+    if let Some(draws) = args.draws {
+        let report = search_draws(args, draws)?;
+        if let Some(path) = &args.json {
+            write_json(path, &report)?;
+        }
+        println!("{} of {} drawn worlds climbable from p = {:+.3} m", report.climbable, report.drawn, report.entry_p_m);
+        return Ok(());
+    }
     let report = search(args)?;
     if let Some(path) = &args.json {
         write_json(path, &report)?;
@@ -252,7 +307,7 @@ mod tests {
     use super::*;
 
     fn args(rounds: u32) -> FeasibilityArgs {
-        FeasibilityArgs { scenario: ScenarioArg::default(), entry_p: 0.0, rounds, population: 48, seed: 1, json: None }
+        FeasibilityArgs { scenario: ScenarioArg::default(), draws: None, entry_p: 0.0, rounds, population: 48, seed: 1, json: None }
     }
 
     #[test]
@@ -272,6 +327,21 @@ mod tests {
         let attempt = |reached_goal, went_over, sphere_behind_m| Attempt { end: "", steps: 100, went_over, reached_goal, episode_return: 150.0, sphere_behind_m };
         assert!(attempt(true, true, 0.25).score() > attempt(true, false, 0.05).score());
         assert!(attempt(false, false, 0.1).score() > attempt(true, false, -0.2).score(), "getting the sphere under beats driving round it");
+    }
+
+    #[test]
+    fn drawn_worlds_are_deterministic_by_seed_and_need_ranges() {
+        let randomized = ScenarioArg { scenario: Some(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/randomized.toml").into()) };
+        let tiny = FeasibilityArgs { scenario: randomized, rounds: 1, population: 4, ..args(1) };
+        let (a, b) = (search_draws(&tiny, 2).unwrap(), search_draws(&tiny, 2).unwrap());
+        assert_eq!(a.worlds.len(), 2);
+        assert_ne!(a.worlds[0].values, a.worlds[1].values, "each world is its own draw");
+        for (x, y) in a.worlds.iter().zip(&b.worlds) {
+            assert_eq!(x.values, y.values);
+            assert_eq!(x.report.best_script, y.report.best_script);
+            assert_eq!(x.report.sphere_radius_m, x.values["sphere.radius_m"], "the search ran in the drawn world");
+        }
+        assert!(search_draws(&args(1), 1).unwrap_err().to_string().contains("no [randomize] section"));
     }
 
     #[test]

@@ -404,7 +404,7 @@ impl FloatNetwork {
             .collect();
         FloatNetwork {
             stack_len: sizes[0] / OBS_LEN,
-            symmetry: crate::Symmetry::None,
+            symmetry: crate::mirror::Symmetry::None,
             input_offset: (0..sizes[0]).map(|_| rng.uniform() * 0.2).collect(),
             input_scale: (0..sizes[0]).map(|_| 1.0 + rng.uniform() * 0.5).collect(),
             layers,
@@ -421,7 +421,7 @@ impl FloatNetwork {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::N_ACTIONS;
+    use crate::action::N_ACTIONS;
     use crate::network::WeightsCopyError;
     use crate::stand_in::PAPER_SIZES;
     use crate::weights::BLOB_ALIGN;
@@ -511,7 +511,7 @@ mod tests {
             .windows(2)
             .map(|w| DenseLayer { d_in: w[0], d_out: w[1], weights: vec![0.25; w[0] * w[1]], bias: vec![0.5; w[1]] })
             .collect();
-        let net = FloatNetwork { stack_len: 10, symmetry: crate::Symmetry::None, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
+        let net = FloatNetwork { stack_len: 10, symmetry: crate::mirror::Symmetry::None, input_offset: vec![0.0; sizes[0]], input_scale: vec![1.0; sizes[0]], layers };
         let calibration = [vec![1.0f32; sizes[0]]];
         for bytes in [net.encode().unwrap(), net.quantise(&calibration).unwrap()] {
             let decoded = Network::from_bytes(&bytes).unwrap();

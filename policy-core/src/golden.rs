@@ -168,15 +168,15 @@ pub fn encode(precision: Precision, weights_file: &[u8], source: GoldenSource, s
 #[cfg(feature = "alloc")]
 pub struct Recorder<'a> {
     weights_file: &'a [u8],
-    policy: crate::Policy<'a, { crate::STACK_LEN }>,
+    policy: crate::policy::Policy<'a, { crate::stack::STACK_LEN }>,
     steps: alloc::vec::Vec<GoldenStep>,
     episode_start: bool,
 }
 
 #[cfg(feature = "alloc")]
 impl<'a> Recorder<'a> {
-    pub fn new(weights_file: &'a [u8]) -> Result<Self, crate::WeightsError> {
-        let policy = crate::Policy::from_bytes(weights_file)?;
+    pub fn new(weights_file: &'a [u8]) -> Result<Self, crate::weights::WeightsError> {
+        let policy = crate::policy::Policy::from_bytes(weights_file)?;
         Ok(Self { weights_file, policy, steps: alloc::vec::Vec::new(), episode_start: true })
     }
 

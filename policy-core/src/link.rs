@@ -305,7 +305,10 @@ mod tests {
     #[cfg(feature = "alloc")]
     #[test]
     fn status_reports_the_board_identity_and_counts_frames() {
-        use crate::{FloatNetwork, Network, OBS_LEN, STACK_LEN};
+        use crate::encode::FloatNetwork;
+        use crate::network::Network;
+        use crate::observation::OBS_LEN;
+        use crate::stack::STACK_LEN;
         let file = FloatNetwork::stand_in(3, &[OBS_LEN * STACK_LEN, 16, 9]).encode().unwrap();
         let policy = Policy::<STACK_LEN>::new(Network::from_bytes(&file).unwrap()).unwrap();
         let identity = BoardIdentity { firmware_version: [0, 1, 0], weights_id: crate::weights::weights_id(&file) };

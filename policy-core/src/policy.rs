@@ -34,7 +34,7 @@ impl<'a, const M: usize> Policy<'a, M> {
         self.stack.reset();
     }
 
-    pub fn act(&mut self, obs: &crate::Observation) -> Action {
+    pub fn act(&mut self, obs: &crate::observation::Observation) -> Action {
         if !obs.is_finite() {
             self.rejected_observations = self.rejected_observations.saturating_add(1);
             return Action::Stop;

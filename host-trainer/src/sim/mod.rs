@@ -3,7 +3,6 @@
 //! World frame: z up, x toward the goal. Robot frame: x forward, y left, z up.
 
 pub mod belt;
-pub mod constants;
 pub mod geometry;
 pub mod motor;
 pub mod sphere;

@@ -1,7 +1,7 @@
 //! Every physical and task parameter of an episode, loadable from TOML.
 //!
 //! [`Scenario::default`] is the paper's task with this project's robot model (the constants in
-//! [`crate::sim::constants`]); `scenarios/default.toml` spells the same values out so users can copy
+//! [`constants`]); `scenarios/default.toml` spells the same values out so users can copy
 //! and edit it. Any key left out of a file keeps its default; unknown keys are errors.
 
 use std::path::Path;
@@ -9,11 +9,12 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::randomize::{Draw, RandomizeError, Randomization};
-use crate::sim::constants;
+
+pub mod constants;
 
 /// `scenarios/randomized.toml`, the worlds the shipped policy is trained on, built in so an
 /// installed binary has it too.
-const RANDOMIZED_TOML: &str = include_str!("../scenarios/randomized.toml");
+const RANDOMIZED_TOML: &str = include_str!("../../scenarios/randomized.toml");
 
 /// The crawler's shape, mass and drive. Lengths in metres, robot frame x forward, z up.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
