@@ -20,7 +20,8 @@ cd "$here"
 
 # The board table (boards.toml), one line per row: name, target, precisions (comma-separated).
 board_rows() {
-    python3 -c 'import sys, tomllib
+    python3 -c 'import signal, sys, tomllib
+signal.signal(signal.SIGPIPE, signal.SIG_DFL)  # target_of stops reading at its row
 for name, row in tomllib.load(open(sys.argv[1], "rb")).items():
     print(name, row["target"], ",".join(row["precisions"]))' "$here/boards.toml"
 }
