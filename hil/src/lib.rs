@@ -22,11 +22,10 @@ use firmware_host::client::BoardStatus;
 use policy_core::{Observation, TRACK_SPEED_RAD_S, TrackCommand};
 use serde::Serialize;
 
-use host_trainer::env::{EndReason, Env, EnvError, Segment, Start};
-use host_trainer::cli::{ScenarioArg, WriteError, write_json};
-use host_trainer::scenario::ScenarioError;
+use host_trainer::env::{EndReason, Env, Segment, Start};
+use host_trainer::cli::{CommandError, ScenarioArg, write_json};
 use host_trainer::sim::motor::SprocketVelocities;
-use host_trainer::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
+use host_trainer::trained::{PolicyFile, default_policy_path};
 use link::{BusLatencies, CanLink, DriveSide, Faults, FrameCounts, LinkError};
 use runner::{PolicyRunner, RunnerError, RunnerKind, RunnerThread};
 
@@ -129,12 +128,9 @@ pub struct HilArgs {
 
 #[derive(Debug, thiserror::Error)]
 pub enum HilError {
+    /// Loading the scenario or the policy, or writing the report.
     #[error(transparent)]
-    Scenario(#[from] ScenarioError),
-    #[error(transparent)]
-    Env(#[from] EnvError),
-    #[error(transparent)]
-    Policy(#[from] TrainedPolicyError),
+    Command(#[from] CommandError),
     #[error("policy runner: {0}")]
     Runner(#[from] RunnerError),
     #[error("the policy runner failed mid-episode: {0}")]
@@ -155,8 +151,6 @@ pub enum HilError {
     FaultNeedsSimulatedDrives(&'static str),
     #[error("--drop-fraction must be within 0..1, got {0}")]
     DropFraction(f64),
-    #[error(transparent)]
-    Write(#[from] WriteError),
 }
 
 /// How the episode ended.
@@ -350,10 +344,10 @@ fn pace_realtime(mode: Mode) -> impl FnMut(Instant) {
 pub fn run_hil(args: &HilArgs) -> Result<HilReport, HilError> {
     let wall_start = Instant::now();
     check_args(args)?;
-    let scenario = args.scenario.load()?;
+    let scenario = args.scenario.load().map_err(CommandError::from)?;
     let physics_dt_s = 1.0 / scenario.physics.rate_hz;
-    let policy = PolicyFile::load(&args.policy.clone().unwrap_or_else(|| default_policy_path(false)))?;
-    let mut env = Env::new(scenario)?;
+    let policy = PolicyFile::load(&args.policy.clone().unwrap_or_else(|| default_policy_path(false))).map_err(CommandError::from)?;
+    let mut env = Env::new(scenario).map_err(CommandError::from)?;
     let (runner, board_status) = start_runner(args, &policy)?;
     let faults = Faults { drop_fraction: args.drop_fraction, delay_ms: args.delay_ms };
     let (link, bus_ready_at) = open_link(args, faults)?;
@@ -652,7 +646,7 @@ fn value_name(value: &impl clap::ValueEnum) -> String {
 pub fn run(args: &HilArgs) -> Result<(), HilError> {
     let report = run_hil(args)?;
     if let Some(path) = &args.json {
-        write_json(path, &report)?;
+        write_json(path, &report).map_err(CommandError::from)?;
     }
     let o = &report.outcome;
     println!(
