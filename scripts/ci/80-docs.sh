@@ -8,8 +8,8 @@ scratch=target/docs-selftest
 rm -rf "$scratch"
 mkdir -p "$scratch"
 
-# The figures checker: an exact figure that changed, and a timing off by more than its factor,
-# are stale; a timing within its factor is not.
+# The figures checker: an exact figure that changed, a timing off by more than its factor and a
+# figure no longer measured are stale; a timing 1.5x off is not.
 python3 - <<'PY'
 import importlib.machinery, importlib.util, json, copy
 loader = importlib.machinery.SourceFileLoader("figures", "scripts/figures")
@@ -18,12 +18,12 @@ figures = importlib.util.module_from_spec(spec)
 loader.exec_module(figures)
 committed = json.load(open("docs/measurements.json"))
 exact = next(i for i, r in enumerate(committed) if r["kind"] == "exact")
-timing = next(i for i, r in enumerate(committed) if r["kind"] == "timing")
+timing = next(i for i, r in enumerate(committed) if r["kind"] == "timing" and r["factor"] == figures.TIMING_FACTOR)
 assert figures.differences(committed, committed) == []
 changed = copy.deepcopy(committed); changed[exact]["value"] += " (changed)"
 assert any(committed[exact]["label"] in p for p in figures.differences(committed, changed)), "a changed exact figure passed"
-slow = copy.deepcopy(committed); slow[timing]["numbers"] = [n * 4 for n in slow[timing]["numbers"]]
-assert figures.differences(committed, slow), "a timing 4x off passed"
+slow = copy.deepcopy(committed); slow[timing]["numbers"] = [n * 1.01 * figures.TIMING_FACTOR for n in slow[timing]["numbers"]]
+assert figures.differences(committed, slow), "a timing beyond its factor passed"
 noisy = copy.deepcopy(committed); noisy[timing]["numbers"] = [n * 1.5 for n in noisy[timing]["numbers"]]
 assert figures.differences(committed, noisy) == [], "a timing 1.5x off failed"
 gone = committed[1:]
