@@ -174,7 +174,7 @@ impl BusConfig {
                 return Err(ConfigError::BridgeNodeId { value: bridge_node, reason: "a drive has this node id" });
             }
         }
-        let max_native = crate::native::scale::MAX_ABS_RAD_S;
+        let max_native = crate::dbc::MAX_ABS_RAD_S;
         if !(self.max_abs_rad_s.is_finite() && self.max_abs_rad_s > 0.0 && self.max_abs_rad_s <= max_native) {
             return Err(ConfigError::MaxSpeed { value: self.max_abs_rad_s, max: max_native });
         }

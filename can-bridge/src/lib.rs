@@ -12,6 +12,7 @@
 
 pub mod cia402;
 pub mod config;
+pub mod dbc;
 pub mod drive;
 pub mod drives;
 pub mod frame;

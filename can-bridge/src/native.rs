@@ -14,9 +14,7 @@ use policy_core::TrackCommand;
 pub const COMMAND_ID: u16 = 0x100;
 pub const FEEDBACK_RIGHT_ID: u16 = 0x101;
 pub const FEEDBACK_LEFT_ID: u16 = 0x102;
-pub mod scale;
-
-pub use scale::{AMPS_PER_LSB, MAX_ABS_RAD_S, RAD_S_PER_LSB};
+pub use crate::dbc::{AMPS_PER_LSB, MAX_ABS_RAD_S, RAD_S_PER_LSB};
 const FRAME_LEN: usize = 8;
 
 const CHECKSUM: Crc<u8> = Crc::<u8>::new(&CRC_8_SAE_J1850);

@@ -1,5 +1,6 @@
-//! How the native frames carry numbers. The bridge's configured speed limit is checked against
-//! `MAX_ABS_RAD_S` whatever the protocol, so this leaf is shared with `config`.
+//! How the native frames carry numbers, as `dbc/crawler.dbc` scales its signals. The bridge's
+//! configured speed limit is checked against `MAX_ABS_RAD_S` whatever the protocol, so this leaf
+//! is shared by `config` and `native`.
 
 /// Velocity resolution of both frames [rad/s per count].
 pub const RAD_S_PER_LSB: f32 = 0.001;
