@@ -11,7 +11,7 @@ use crate::baseline::{Baseline, OpenLoop, ScriptError};
 use crate::controller::ControllerFactory;
 use crate::env::{EnvError, Segment};
 use crate::scenario::{Scenario, ScenarioError};
-use crate::trained::{PolicyFile, TrainedPolicyError, default_policy_path};
+use crate::trained::{PolicyFile, TrainedPolicyError, shipped_policy};
 
 /// `--scenario`, defaulting to the nominal built-in world.
 #[derive(Debug, Clone, Default, clap::Args)]
@@ -72,7 +72,12 @@ pub struct PolicyFileArgs {
 
 impl PolicyFileArgs {
     pub fn path(&self) -> PathBuf {
-        self.policy.clone().unwrap_or_else(|| default_policy_path(self.int8))
+        self.policy.clone().unwrap_or_else(|| shipped_policy(self.shipped_precision()))
+    }
+
+    /// Which of the shipped policy's files `--int8` picks.
+    fn shipped_precision(&self) -> Precision {
+        if self.int8 { Precision::Int8 } else { Precision::F32 }
     }
 
     pub fn load(&self) -> Result<PolicyFile, TrainedPolicyError> {
@@ -83,7 +88,7 @@ impl PolicyFileArgs {
     pub fn name(&self) -> String {
         match &self.policy {
             Some(path) => format!("policy {}", path.display()),
-            None => format!("shipped policy ({})", if self.int8 { Precision::Int8 } else { Precision::F32 }.name()),
+            None => format!("shipped policy ({})", self.shipped_precision().name()),
         }
     }
 }
