@@ -221,11 +221,16 @@ def main():
         with out_lock:
             print(json.dumps(fields), flush=True)
 
-    stop = threading.Event()
-    fault = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGUSR1, lambda *_: fault.set())
+    # The handlers only set flags. A handler runs in the main thread between two bytecodes; one
+    # that took a lock (threading.Event.set does) could interrupt the main thread holding that
+    # very lock in Event.wait, and the peer would never exit (seen once in CI).
+    signalled = {"stop": False, "fault": False}
+
+    def on_signal(signum, _frame):
+        signalled["fault" if signum == signal.SIGUSR1 else "stop"] = True
+
+    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1):
+        signal.signal(signum, on_signal)
     network = canopen.Network()
     network.connect(interface="socketcan", channel=args.iface)
     drives = [Drive(network, node_id, emit, args.iface) for node_id in args.nodes]
@@ -234,9 +239,9 @@ def main():
     emit(event="ready")
     deadline = started + args.seconds
     next_tpdo = time.monotonic()
-    while not stop.is_set() and time.monotonic() < deadline:
-        if fault.is_set():
-            fault.clear()
+    while not signalled["stop"] and time.monotonic() < deadline:
+        if signalled["fault"]:
+            signalled["fault"] = False
             drives[0].fault()
         periodic = time.monotonic() >= next_tpdo
         if periodic:
@@ -244,7 +249,7 @@ def main():
         for drive in drives:
             drive.watch_heartbeat()
             drive.report(periodic)
-        stop.wait(args.watch_period_ms / 1000.0)
+        time.sleep(args.watch_period_ms / 1000.0)
     network.disconnect()
     for drive in drives:
         if drive.consumer_bus is not None:

@@ -40,11 +40,15 @@ def main():
         fields["t"] = round(time.monotonic() - started, 6)
         print(json.dumps(fields), flush=True)
 
-    stop = threading.Event()
-    fault = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGUSR1, lambda *_: fault.set())
+    # The handlers only set flags: one that took a lock (threading.Event.set does) could
+    # interrupt the main thread while it holds that lock, and the peer would never exit.
+    signalled = {"stop": False, "fault": False}
+
+    def on_signal(signum, _frame):
+        signalled["fault" if signum == signal.SIGUSR1 else "stop"] = True
+
+    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1):
+        signal.signal(signum, on_signal)
     bus = can.Bus(interface="socketcan", channel=args.iface)
     # Watchdog times are the kernel's receive times (epoch seconds) of the frames that fed it.
     now = time.time()
@@ -74,10 +78,11 @@ def main():
         next_report = time.monotonic()
         # Without a watchdog there is nothing to check between reports (and python is slow in a VM).
         tick = 0.005 if args.watchdog_timeout_ms > 0 else period
-        while not stop.wait(tick):
+        while not signalled["stop"]:
+            time.sleep(tick)
             with lock:
-                if fault.is_set():
-                    fault.clear()
+                if signalled["fault"]:
+                    signalled["fault"] = False
                     node = args.nodes[0]
                     disarm(node, axes[node], MOTOR_FAILED, "fault")
                     report(node, axes[node], 0.0)
@@ -95,7 +100,7 @@ def main():
     emit(event="ready")
     deadline = started + args.seconds
     last_vel = {}
-    while not stop.is_set() and time.monotonic() < deadline:
+    while not signalled["stop"] and time.monotonic() < deadline:
         message = bus.recv(timeout=0.05)
         if message is None or message.is_extended_id:
             continue
