@@ -39,8 +39,8 @@ def _segments(segment):
     return tuple(names)
 
 
-def _spaces(observation, native_len):
-    observation_space = spaces.Box(-np.inf, np.inf, shape=(native_len,), dtype=np.float32)
+def _spaces(observation_len):
+    observation_space = spaces.Box(-np.inf, np.inf, shape=(observation_len,), dtype=np.float32)
     return observation_space, spaces.Discrete(_native.N_ACTIONS)
 
 
@@ -75,7 +75,7 @@ class CrawlerOverSphereEnv(gymnasium.Env):
         self._segments = _segments(segment)
         self.scenario = load_scenario(scenario)
         self._native = _native.Env(self.scenario, observation)
-        self.observation_space, self.action_space = _spaces(observation, self._native.observation_len)
+        self.observation_space, self.action_space = _spaces(self._native.observation_len)
         self.render_mode = render_mode
 
     def reset(self, *, seed=None, options=None):
@@ -119,7 +119,7 @@ class CrawlerOverSphereVectorEnv(VectorEnv):
         self.scenario = load_scenario(scenario)
         self._native = _native.VecEnv(self.scenario, num_envs, observation)
         self.num_envs = num_envs
-        self.single_observation_space, self.single_action_space = _spaces(observation, _native.Env(self.scenario, observation).observation_len)
+        self.single_observation_space, self.single_action_space = _spaces(self._native.observation_len)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.render_mode = None

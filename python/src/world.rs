@@ -302,6 +302,11 @@ impl VecEnv {
     fn __len__(&self) -> usize {
         self.0.len()
     }
+
+    #[getter]
+    fn observation_len(&self) -> usize {
+        self.0[0].observation.len()
+    }
 }
 
 impl VecEnv {
