@@ -2,7 +2,7 @@
 by `host-trainer eval`, beside the Rust trainer at the same budget of environment steps.
 
     pip install stable-baselines3            # brings PyTorch
-    python3 python/examples/sb3_dqn.py --steps 160000 --out target/sb3
+    OMP_NUM_THREADS=1 python3 python/examples/sb3_dqn.py --steps 151764 --out target/sb3 --compare target/rust-800/policy.postcard
 
 The network is the paper's (4 hidden layers of 128, ReLU, 9 outputs) and the settings are the
 Rust trainer's defaults where SB3 has them (configs/dqn.toml): learning rate 0.001, gamma 0.98,
@@ -65,7 +65,7 @@ def evaluate(host_trainer, policy, scenario, episodes_per_segment, out):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=160_000, help="environment steps of training")
+    parser.add_argument("--steps", type=int, default=151_764, help="environment steps of training")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--out", type=pathlib.Path, default=REPO / "target/sb3")
     parser.add_argument("--eval-episodes-per-segment", type=int, default=100)
