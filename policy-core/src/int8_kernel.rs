@@ -38,6 +38,28 @@ pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
     acc.iter().sum::<i32>() + tail
 }
 
+/// The layer product for a core without SIMD or DSP instructions (Cortex-M0): one accumulator
+/// in a register and four MACs per step, so each MAC is a signed byte load, a halfword load, a
+/// MULS and an ADDS, and the loop's bookkeeping is shared by four. (Sixteen lane sums, as
+/// `dot_i8` keeps for SIMD units, do not fit the M0's eight low registers and spill.)
+pub fn matvec_scalar(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+    let d_in = x.len();
+    for (j, a) in acc.iter_mut().enumerate() {
+        *a = dot_i8_scalar(&weights[j * d_in..(j + 1) * d_in], x);
+    }
+}
+
+fn dot_i8_scalar(row: &[u8], x: &[i16]) -> i32 {
+    let (row4, row_rest) = row.as_chunks::<4>();
+    let (x4, x_rest) = x.as_chunks::<4>();
+    let mut sum = 0i32;
+    for (w, x) in row4.iter().zip(x4) {
+        let products = [0, 1, 2, 3].map(|k| (w[k] as i8 as i32) * x[k] as i32);
+        sum = sum.wrapping_add(products[0]).wrapping_add(products[1]).wrapping_add(products[2]).wrapping_add(products[3]);
+    }
+    row_rest.iter().zip(x_rest).fold(sum, |sum, (&w, &x)| sum.wrapping_add(w as i8 as i32 * x as i32))
+}
+
 /// The layer product with the fastest kernel this target has. `weights` holds `acc.len()` rows
 /// of `x.len()` i8 values (as bytes), output-major.
 pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
@@ -45,7 +67,9 @@ pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     dsp::matvec(weights, x, acc);
     #[cfg(target_arch = "x86_64")]
     x86::matvec(weights, x, acc);
-    #[cfg(not(any(all(target_arch = "arm", target_feature = "dsp"), target_arch = "x86_64")))]
+    #[cfg(all(target_arch = "arm", not(target_feature = "dsp")))]
+    matvec_scalar(weights, x, acc);
+    #[cfg(not(any(target_arch = "arm", target_arch = "x86_64")))]
     matvec_portable(weights, x, acc);
 }
 
@@ -544,7 +568,7 @@ mod tests {
     /// Every kernel this machine runs.
     fn kernels() -> std::vec::Vec<(&'static str, Kernel)> {
         #[allow(unused_mut)]
-        let mut kernels: std::vec::Vec<(&'static str, Kernel)> = std::vec![("portable", matvec_portable), ("matvec", matvec)];
+        let mut kernels: std::vec::Vec<(&'static str, Kernel)> = std::vec![("portable", matvec_portable), ("scalar", matvec_scalar), ("matvec", matvec)];
         #[cfg(target_arch = "x86_64")]
         {
             // SAFETY: each kernel only where its instructions were detected.
