@@ -1,11 +1,14 @@
 #!/usr/bin/env bash
 # The Python package (issue 17): the wheel built from python/ with maturin, installed, then
 # pytest (Gymnasium's env checker, determinism, equality with `host-trainer replay`, the vector
-# env against single envs, weights round trips through the Rust CLI, bad input, a tiny Ray sweep) and the steps
-# per second of the vector env against `host-trainer eval`: target/reports/python.json.
+# env against single envs, weights round trips through the Rust CLI from numpy and PyTorch, bad
+# input, a tiny Ray sweep, the SB3 example on a tiny budget) and the steps per second of the
+# vector env against `host-trainer eval`: target/reports/python.json.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-scripts/need pip maturin gymnasium numpy pytest ray
+# stable-baselines3 brings PyTorch (about 3 GB with its CUDA libraries): the export from torch
+# and the SB3 example are tested with the real thing.
+scripts/need pip maturin gymnasium numpy pytest ray stable-baselines3
 cargo build --release -p host-trainer
 rm -rf target/wheels
 python3 -m pip wheel --no-deps -q -w target/wheels ./python
