@@ -25,13 +25,20 @@ def test_a_torch_mlp_exports_to_a_weights_file_that_acts_as_torch_does(host_trai
     rust_actions = [int(r["action"]) for r in rows if r["action"] != ""]
     env = crawler_gym.CrawlerOverSphereEnv(segment="D4", scenario="default")
     stack, _ = env.reset(seed=6)
+    # On to the robot: `host-trainer quantise` makes the int8 file the firmware and hil take.
+    int8_path = tmp_path / "torch-int8.postcard"
+    subprocess.run([str(host_trainer), "quantise", "--policy", str(path), "--out", str(int8_path)], check=True, capture_output=True)
+    int8 = crawler_gym.Policy.load(int8_path)
+    agree = 0
     with torch.no_grad():
         for step, rust_action in enumerate(rust_actions):
             q = module(torch.from_numpy((stack - offset) * scale)).numpy()
             assert np.allclose(policy.q_values(stack), q, rtol=1e-4, atol=1e-4), f"step {step}"
             assert int(np.argmax(q)) == rust_action, f"step {step}: torch and host-trainer chose differently"
+            agree += int8.act(stack) == rust_action
             stack, _, terminated, truncated, _ = env.step(rust_action)
     assert terminated or truncated
+    assert int8.precision == "int8" and agree >= 0.9 * len(rust_actions), f"int8 agreed on {agree} of {len(rust_actions)} steps"
 
 
 def test_a_module_without_linear_layers_is_refused(tmp_path):
