@@ -1,5 +1,6 @@
 """Steps per second of the vector environment from Python against `host-trainer eval` in Rust,
-in one run on this machine: both drive forward on the randomised worlds on every core.
+in one run on this machine: both drive forward on the randomised worlds on every core, in
+alternating rounds; the round with the median ratio is reported.
 
     python3 python/bench/steps_per_s.py [--episodes-per-segment N] [--json target/reports/python.json]
 """
@@ -44,19 +45,27 @@ def python_steps_per_s(num_envs, total_steps):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes-per-segment", type=int, default=8)
-    parser.add_argument("--num-envs", type=int, default=4 * (os.cpu_count() or 1))
+    parser.add_argument("--episodes-per-segment", type=int, default=12)
+    parser.add_argument("--num-envs", type=int, default=8 * (os.cpu_count() or 1))
+    parser.add_argument("--rounds", type=int, default=3, help="alternating measurements of each; the median round is reported")
     parser.add_argument("--host-trainer", default=str(REPO / "target/release/host-trainer"))
     parser.add_argument("--json", type=pathlib.Path)
     args = parser.parse_args()
-    rust_steps, rust_s = rust_steps_per_s(args.host_trainer, args.episodes_per_segment)
-    python_steps, python_s = python_steps_per_s(args.num_envs, rust_steps)
-    rust_rate, python_rate = rust_steps / rust_s, python_steps / python_s
+    # Rounds alternate the two, so that a busy spell of a shared machine hits both alike.
+    rounds = []
+    for _ in range(args.rounds):
+        rust_steps, rust_s = rust_steps_per_s(args.host_trainer, args.episodes_per_segment)
+        python_steps, python_s = python_steps_per_s(args.num_envs, rust_steps)
+        rounds.append({"rust_env_steps_per_s": round(rust_steps / rust_s, 1), "python_env_steps_per_s": round(python_steps / python_s, 1)})
+    ratios = sorted(r["python_env_steps_per_s"] / r["rust_env_steps_per_s"] for r in rounds)
+    median = rounds[[r["python_env_steps_per_s"] / r["rust_env_steps_per_s"] for r in rounds].index(ratios[len(ratios) // 2])]
     report = {
         "cores": os.cpu_count(),
-        "rust_eval": {"env_steps": rust_steps, "wall_s": round(rust_s, 3), "env_steps_per_s": round(rust_rate, 1)},
-        "python_vector_env": {"num_envs": args.num_envs, "env_steps": python_steps, "wall_s": round(python_s, 3), "env_steps_per_s": round(python_rate, 1)},
-        "python_over_rust": round(python_rate / rust_rate, 3),
+        "rust_eval": {"env_steps_per_round": rust_steps, "env_steps_per_s": median["rust_env_steps_per_s"]},
+        "python_vector_env": {"num_envs": args.num_envs, "env_steps_per_s": median["python_env_steps_per_s"]},
+        "python_over_rust": round(ratios[len(ratios) // 2], 3),
+        "python_over_rust_range": [round(ratios[0], 3), round(ratios[-1], 3)],
+        "rounds": rounds,
         "target_python_over_rust": 0.8,
     }
     print(json.dumps(report, indent=2))

@@ -5,6 +5,7 @@
 //! `policy_core` for the state stack and the networks, so a trajectory from Python is the one
 //! `host-trainer replay` plays for the same seed and actions.
 
+mod arrays;
 mod policy;
 mod render;
 mod world;

@@ -2,11 +2,12 @@
 
 use std::path::PathBuf;
 
-use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS, Network, OBS_LEN, Precision, Symmetry};
 use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+
+use crate::arrays::{f32_array, f32_values};
 
 /// A weights file (f32 or int8), as the firmware and `host-trainer --policy` read it.
 #[pyclass(module = "crawler_gym._native", frozen)]
@@ -22,11 +23,11 @@ impl Policy {
     }
 
     /// The stack as the network's input, or an error naming the expected shape.
-    fn input<'a>(&self, stack: &'a PyReadonlyArray1<'_, f32>) -> PyResult<&'a [f32]> {
+    fn input(&self, stack: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
         let input_len = self.network().input_len();
-        let values = stack.as_slice()?;
-        if values.len() != input_len {
-            return Err(PyValueError::new_err(format!("a stack of {} values: this policy takes {input_len} ({} states of {OBS_LEN})", values.len(), input_len / OBS_LEN)));
+        let (values, shape) = f32_values(stack, "the stack")?;
+        if shape != [input_len] {
+            return Err(PyValueError::new_err(format!("a stack of shape {shape:?}: this policy takes {input_len} values ({} states of {OBS_LEN})", input_len / OBS_LEN)));
         }
         Ok(values)
     }
@@ -48,17 +49,17 @@ impl Policy {
     }
 
     /// The greedy action for a stack (oldest state first), as the firmware chooses it.
-    fn act(&self, stack: PyReadonlyArray1<'_, f32>) -> PyResult<usize> {
-        let input = self.input(&stack)?;
-        let action = self.network().act(input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
+    fn act(&self, stack: &Bound<'_, PyAny>) -> PyResult<usize> {
+        let input = self.input(stack)?;
+        let action = self.network().act(&input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
         Ok(action.index())
     }
 
     /// The 9 Q-values for a stack (int8 files: their exact integers times the output scale).
-    fn q_values<'py>(&self, py: Python<'py>, stack: PyReadonlyArray1<'py, f32>) -> PyResult<Bound<'py, PyArray1<f32>>> {
-        let input = self.input(&stack)?;
-        let q = self.network().q_values(input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
-        Ok(q.to_vec().into_pyarray(py))
+    fn q_values<'py>(&self, py: Python<'py>, stack: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let input = self.input(stack)?;
+        let q = self.network().q_values(&input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
+        f32_array(py, &q, &[q.len()])
     }
 
     /// An f32 file's network as arrays: `layers` [(weights (d_out, d_in), bias)], `input_offset`,
@@ -70,11 +71,11 @@ impl Policy {
         let layers = float
             .layers
             .into_iter()
-            .map(|l| Ok((l.weights.into_pyarray(py).reshape([l.d_out, l.d_in])?, l.bias.into_pyarray(py))))
+            .map(|l| Ok((f32_array(py, &l.weights, &[l.d_out, l.d_in])?, f32_array(py, &l.bias, &[l.d_out])?)))
             .collect::<PyResult<Vec<_>>>()?;
         dict.set_item("layers", layers)?;
-        dict.set_item("input_offset", float.input_offset.into_pyarray(py))?;
-        dict.set_item("input_scale", float.input_scale.into_pyarray(py))?;
+        dict.set_item("input_offset", f32_array(py, &float.input_offset, &[float.input_offset.len()])?)?;
+        dict.set_item("input_scale", f32_array(py, &float.input_scale, &[float.input_scale.len()])?)?;
         dict.set_item("stack_len", float.stack_len)?;
         dict.set_item("symmetry", symmetry_name(float.symmetry))?;
         Ok(dict)
@@ -126,7 +127,7 @@ fn symmetry_name(symmetry: Symmetry) -> &'static str {
 #[pyo3(signature = (path, layers, input_offset, input_scale, stack_len = policy_core::STACK_LEN, symmetry = "none"))]
 pub fn write_weights(
     path: PathBuf,
-    layers: Vec<(PyReadonlyArray2<'_, f32>, PyReadonlyArray1<'_, f32>)>,
+    layers: Vec<(Bound<'_, PyAny>, Bound<'_, PyAny>)>,
     input_offset: Vec<f32>,
     input_scale: Vec<f32>,
     stack_len: usize,
@@ -146,15 +147,14 @@ pub fn write_weights(
     let mut dense = Vec::with_capacity(layers.len());
     let mut d_in = input_len;
     for (i, (weights, bias)) in layers.iter().enumerate() {
-        let [d_out, cols] = <[usize; 2]>::try_from(weights.shape()).expect("a 2-D array");
-        if cols != d_in || bias.len() != d_out {
+        let ((weights, weights_shape), (bias, bias_shape)) = (f32_values(weights, &format!("layer {i}'s weights"))?, f32_values(bias, &format!("layer {i}'s bias"))?);
+        let d_out = weights_shape.first().copied().unwrap_or(0);
+        if weights_shape != [d_out, d_in] || bias_shape != [d_out] {
             return Err(PyValueError::new_err(format!(
-                "layer {i}: weights {:?} and bias ({},) do not follow a layer of {d_in} outputs (weights must be (d_out, {d_in}), bias (d_out,))",
-                weights.shape(),
-                bias.len()
+                "layer {i}: weights {weights_shape:?} and bias {bias_shape:?} do not follow a layer of {d_in} outputs (weights must be (d_out, {d_in}), bias (d_out,))"
             )));
         }
-        dense.push(DenseLayer { d_in, d_out, weights: weights.as_array().iter().copied().collect(), bias: bias.as_slice()?.to_vec() });
+        dense.push(DenseLayer { d_in, d_out, weights, bias });
         d_in = d_out;
     }
     if d_in != N_ACTIONS {

@@ -1,7 +1,6 @@
 //! `render_mode="rgb_array"`: a top view of the robot, the sphere and the goal line.
 
 use host_trainer::env::Env;
-use numpy::{IntoPyArray, PyArray3, PyArrayMethods};
 use plotters::prelude::*;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -9,14 +8,14 @@ use pyo3::prelude::*;
 /// Metres shown around the start and the goal line, and across the corridor.
 const MARGIN_M: f32 = 0.1;
 
-/// The current state seen from above, x to the right: (height, width, 3) RGB.
-pub fn top_view<'py>(py: Python<'py>, env: &Env, width: u32, height: u32) -> PyResult<Bound<'py, PyArray3<u8>>> {
+/// The current state seen from above, x to the right: (height, width, 3) RGB bytes.
+pub fn top_view(env: &Env, width: u32, height: u32) -> PyResult<Vec<u8>> {
     if !(16..=4096).contains(&width) || !(16..=4096).contains(&height) {
         return Err(PyValueError::new_err(format!("a frame of {width}x{height} pixels: each side must be 16-4096")));
     }
     let mut pixels = vec![0u8; width as usize * height as usize * 3];
     draw(env, &mut pixels, width, height).map_err(|e| PyValueError::new_err(format!("drawing the frame failed: {e}")))?;
-    pixels.into_pyarray(py).reshape([height as usize, width as usize, 3])
+    Ok(pixels)
 }
 
 fn draw(env: &Env, pixels: &mut [u8], width: u32, height: u32) -> Result<(), Box<dyn std::error::Error>> {

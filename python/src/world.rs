@@ -4,13 +4,13 @@ use std::path::PathBuf;
 
 use host_trainer::env::{self as sim_env, EndReason, Segment, Start};
 use host_trainer::scenario::Scenario as SimScenario;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use policy_core::{Action, INPUT_LEN, N_ACTIONS, OBS_LEN, Observation, StateStack};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 
+use crate::arrays::{f32_array, to_numpy};
 use crate::render;
 
 /// A physical scenario: the robot, the sphere, the ground, the task and, if any, the ranges each
@@ -196,11 +196,11 @@ fn action_of(index: i64) -> PyResult<Action> {
 }
 
 /// Gymnasium's step: (observation, reward, terminated, truncated, info).
-type Step<'py> = (Bound<'py, PyArray1<f32>>, f32, bool, bool, Bound<'py, PyDict>);
+type Step<'py> = (Bound<'py, PyAny>, f32, bool, bool, Bound<'py, PyDict>);
 /// Reset of several environments: their observations (one row each) and infos.
-type VecReset<'py> = (Bound<'py, PyArray2<f32>>, Vec<Bound<'py, PyDict>>);
+type VecReset<'py> = (Bound<'py, PyAny>, Vec<Bound<'py, PyDict>>);
 /// A step of several environments, one row or element each.
-type VecStep<'py> = (Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Vec<Bound<'py, PyDict>>);
+type VecStep<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Vec<bool>, Vec<bool>, Vec<Bound<'py, PyDict>>);
 
 /// One episode at a time, as Gymnasium's `Env` asks.
 #[pyclass(module = "crawler_gym._native")]
@@ -217,24 +217,25 @@ impl Env {
     /// Starts the episode `host-trainer` plays with this seed: p drawn from `segment` (or
     /// `entry_p_m` given), then, on randomised scenarios, the world. Returns (observation, info).
     #[pyo3(signature = (seed, segment = None, entry_p_m = None))]
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64, segment: Option<&str>, entry_p_m: Option<f32>) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64, segment: Option<&str>, entry_p_m: Option<f32>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
         let start = start_of(segment, entry_p_m)?;
         let observation = self.0.reset(seed, start);
         let info = self.0.info(py, &self.0.env.info())?;
-        Ok((observation.into_pyarray(py), info))
+        Ok((f32_array(py, &observation, &[observation.len()])?, info))
     }
 
     /// One control step: (observation, reward, terminated, truncated, info).
     fn step<'py>(&mut self, py: Python<'py>, action: i64) -> PyResult<Step<'py>> {
         let t = self.0.checked_step(action)?;
         let info = self.0.info(py, &t.info)?;
-        Ok((t.observation.into_pyarray(py), t.reward, t.terminated, t.truncated, info))
+        Ok((f32_array(py, &t.observation, &[t.observation.len()])?, t.reward, t.terminated, t.truncated, info))
     }
 
     /// A top view of the current state, (height, width, 3) RGB.
     #[pyo3(signature = (width = 480, height = 360))]
-    fn render<'py>(&self, py: Python<'py>, width: u32, height: u32) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        render::top_view(py, &self.0.env, width, height)
+    fn render<'py>(&self, py: Python<'py>, width: u32, height: u32) -> PyResult<Bound<'py, PyAny>> {
+        let pixels = render::top_view(&self.0.env, width, height)?;
+        to_numpy(py, &pixels, "u1", &[height as usize, width as usize, 3])
     }
 
     #[getter]
@@ -296,7 +297,7 @@ impl VecEnv {
         let terminated: Vec<bool> = transitions.iter().map(|t| t.terminated).collect();
         let truncated: Vec<bool> = transitions.iter().map(|t| t.truncated).collect();
         let observations = transitions.into_iter().map(|t| t.observation).collect();
-        Ok((rows(py, observations)?, rewards.into_pyarray(py), terminated.into_pyarray(py), truncated.into_pyarray(py), infos))
+        Ok((rows(py, observations)?, f32_array(py, &rewards, &[rewards.len()])?, terminated, truncated, infos))
     }
 
     fn __len__(&self) -> usize {
@@ -322,11 +323,11 @@ impl VecEnv {
 }
 
 /// Equal-length rows as one 2-D array.
-fn rows<'py>(py: Python<'py>, rows: Vec<Vec<f32>>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+fn rows<'py>(py: Python<'py>, rows: Vec<Vec<f32>>) -> PyResult<Bound<'py, PyAny>> {
     let width = rows.first().map_or(0, Vec::len);
     let flat: Vec<f32> = rows.into_iter().flatten().collect();
     let n = flat.len().checked_div(width).unwrap_or(0);
-    flat.into_pyarray(py).reshape([n, width])
+    f32_array(py, &flat, &[n, width])
 }
 
 /// The seed `host-trainer eval` and `golden` give `episode` of `segment` with `base_seed`.

@@ -73,7 +73,7 @@ def test_int8_files_act_and_report_their_precision():
 
 def test_bad_weights_and_stacks_raise_an_exception_naming_the_problem(tmp_path):
     policy = crawler_gym.Policy.load(SHIPPED_F32)
-    with pytest.raises(ValueError, match="a stack of 13 values: this policy takes 130"):
+    with pytest.raises(ValueError, match=r"a stack of shape \[13\]: this policy takes 130 values"):
         policy.act(np.zeros(13, np.float32))
     with pytest.raises(ValueError, match="not a valid weights file"):
         crawler_gym.Policy(b"CRWL not really")

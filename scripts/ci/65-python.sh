@@ -14,4 +14,4 @@ rm -rf target/wheels
 python3 -m pip wheel --no-deps -q -w target/wheels ./python
 python3 -m pip install -q --root-user-action=ignore --force-reinstall --no-deps target/wheels/crawler_gym-*.whl
 python3 -m pytest -q -p no:cacheprovider python/tests
-python3 python/bench/steps_per_s.py --episodes-per-segment 8 --json target/reports/python.json
+python3 python/bench/steps_per_s.py --episodes-per-segment 12 --json target/reports/python.json
