@@ -6,17 +6,16 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyByteArray;
 
-/// A writable numpy array of `shape` holding `values` (plain-old-data: f32, u8).
-pub fn to_numpy<'py, T: Copy>(py: Python<'py>, values: &[T], dtype: &str, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    // SAFETY: T is f32 or u8, whose bytes are plain data; the slice covers exactly the values.
-    let bytes = unsafe { std::slice::from_raw_parts(values.as_ptr().cast::<u8>(), std::mem::size_of_val(values)) };
+/// A writable numpy array of `shape` and `dtype` over `bytes` (copied).
+pub fn to_numpy<'py>(py: Python<'py>, bytes: &[u8], dtype: &str, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
     let buffer = PyByteArray::new(py, bytes);
     let numpy = py.import("numpy")?;
     numpy.call_method1("frombuffer", (buffer, dtype))?.call_method1("reshape", (shape.to_vec(),))
 }
 
 pub fn f32_array<'py>(py: Python<'py>, values: &[f32], shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    to_numpy(py, values, "<f4", shape)
+    let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+    to_numpy(py, &bytes, "<f4", shape)
 }
 
 /// Any array-like (numpy array of any float dtype, list, tuple) as f32 values and its shape.

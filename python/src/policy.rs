@@ -22,9 +22,9 @@ impl Policy {
         Network::from_bytes(&self.bytes).expect("checked when the policy was loaded")
     }
 
-    /// The stack as the network's input, or an error naming the expected shape.
-    fn input(&self, stack: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
-        let input_len = self.network().input_len();
+    /// The stack as `network`'s input, or an error naming the expected shape.
+    fn input(network: &Network<'_>, stack: &Bound<'_, PyAny>) -> PyResult<Vec<f32>> {
+        let input_len = network.input_len();
         let (values, shape) = f32_values(stack, "the stack")?;
         if shape != [input_len] {
             return Err(PyValueError::new_err(format!("a stack of shape {shape:?}: this policy takes {input_len} values ({} states of {OBS_LEN})", input_len / OBS_LEN)));
@@ -50,15 +50,17 @@ impl Policy {
 
     /// The greedy action for a stack (oldest state first), as the firmware chooses it.
     fn act(&self, stack: &Bound<'_, PyAny>) -> PyResult<usize> {
-        let input = self.input(stack)?;
-        let action = self.network().act(&input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
+        let network = self.network();
+        let input = Self::input(&network, stack)?;
+        let action = network.act(&input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
         Ok(action.index())
     }
 
     /// The 9 Q-values for a stack (int8 files: their exact integers times the output scale).
     fn q_values<'py>(&self, py: Python<'py>, stack: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        let input = self.input(stack)?;
-        let q = self.network().q_values(&input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
+        let network = self.network();
+        let input = Self::input(&network, stack)?;
+        let q = network.q_values(&input).map_err(|e| PyValueError::new_err(format!("{e:?}")))?;
         f32_array(py, &q, &[q.len()])
     }
 
