@@ -27,14 +27,16 @@ function plotReward() {
 
 function plotSuccess() {
     const episodes = data.reached.map((_, i) => i + 1);
-    const s = data.selections;
+    const latest = data.selections.filter((r) => r.network === "latest");
+    const average = data.selections.filter((r) => r.network === "average");
     drawPlot(document.getElementById("success"), {
         title: "success rate", xLabel: "episode", yLabel: "episodes that reached the goal [%]",
         xRange: [0, Math.max(data.returns.length, 1)], yRange: [0, 100],
         series: [
             { name: `training episodes (moving ${WINDOW})`, x: episodes, y: movingAverage(data.reached.map(Number), WINDOW).map((v) => 100 * v), color: "#999", width: 1 },
-            { name: "held-out, worst segment (greedy, over the sphere)", x: s.map((r) => r.episode), y: s.map((r) => 100 * r.worst_segment), color: "#cf222e", width: 2, markers: 3 },
-            { name: "held-out, all segments", x: s.map((r) => r.episode), y: s.map((r) => 100 * r.all_segments), color: "#1a7f37", width: 2, markers: 3 },
+            { name: "held-out, worst segment (greedy, over the sphere)", x: latest.map((r) => r.episode), y: latest.map((r) => 100 * r.worst_segment), color: "#cf222e", width: 2, markers: 3 },
+            { name: "held-out, all segments", x: latest.map((r) => r.episode), y: latest.map((r) => 100 * r.all_segments), color: "#1a7f37", width: 2, markers: 3 },
+            { name: "held-out, worst segment, weight average", x: average.map((r) => r.episode), y: average.map((r) => 100 * r.worst_segment), color: "#bc4c00", width: 1, markers: 3 },
         ],
     });
 }

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use host_trainer::baseline::RandomController;
+use host_trainer::dqn::metrics::JudgedNetwork;
 use host_trainer::dqn::{DqnConfig, TRAINING_PAGE, TrainSpec, Trainer};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::controller::Controller;
@@ -116,18 +117,23 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     let _ = std::fs::remove_dir_all(resumed_dir);
 }
 
-/// Best-network selection over two segments: the exported network is one of the evaluated
-/// ones, and its score is a worst-segment rate (a multiple of 1 / starts per segment).
+/// Best-network selection over two segments: each selection judges the latest network and the
+/// weight average; the best `finalists` are judged again on more starts, and the exported network
+/// is the finalist that did best there, scored by its worst segment (a multiple of 1 / starts).
 #[test]
-fn selection_exports_an_evaluated_network_scored_by_its_worst_segment() {
+fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     let dir = scratch_dir("select");
-    let config = DqnConfig { select_every_episodes: 2, select_starts_per_segment: 2, ..small_config(6) };
+    let config = DqnConfig { select_every_episodes: 2, select_starts_per_segment: 2, weight_average_steps: 500, finalists: 3, final_starts_per_segment: 4, ..small_config(6) };
     let spec = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(config, dir.clone(), false) };
     let outcome = Trainer::new(spec).unwrap().run(None).unwrap();
+    let kinds: Vec<JudgedNetwork> = outcome.selections.iter().map(|s| s.network).collect();
+    assert!(kinds.contains(&JudgedNetwork::Latest) && kinds.contains(&JudgedNetwork::Average), "{kinds:?}");
+    assert_eq!(outcome.finals.len(), 3, "the best 3 of {} judged networks are judged again", outcome.selections.len());
     let (episode, score) = outcome.selected.expect("selection ran");
-    let points: Vec<u64> = outcome.selections.iter().map(|s| s.episode).collect();
-    assert!(points.len() >= 2 && points.contains(&episode), "selected episode {episode} is not a selection point {points:?}");
-    assert!([0.0, 0.5, 1.0].contains(&score), "score {score} is not a per-segment rate of 2 starts");
+    let best = outcome.finals.iter().map(|f| (f.worst_segment, f.all_segments)).fold((0.0f32, 0.0f32), |a, b| if b > a { b } else { a });
+    assert_eq!(score, best.0, "the exported network is the best finalist");
+    assert!(outcome.finals.iter().any(|f| f.episode == episode && Some(f.network) == outcome.selected_network));
+    assert!([0.0, 0.25, 0.5, 0.75, 1.0].contains(&score), "score {score} is not a per-segment rate of 4 starts");
     let _ = std::fs::remove_dir_all(dir);
 }
 

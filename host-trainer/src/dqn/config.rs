@@ -72,6 +72,10 @@ pub struct DqnConfig {
     /// Curriculum: the scenario's `[randomize]` ranges open linearly from the nominal world at
     /// episode 0 to their full width at this episode (0: full width from the start).
     pub randomize_ramp_episodes: u64,
+    /// Curriculum: this fraction of the training episodes, drawn per episode by seed, plays the
+    /// nominal world (every range at zero width), so the robot as built stays in the training
+    /// mix once the ranges are open.
+    pub nominal_episode_fraction: f32,
     /// Count reaching the goal as a success only if the robot went over the sphere: an episode
     /// that reaches the goal by going around it learns -R_T instead of +R_T. The paper's reward
     /// does not tell the two apart; its setting (dense obstacles) assumes the robot climbs.
@@ -87,6 +91,18 @@ pub struct DqnConfig {
     pub select_every_episodes: u64,
     /// Greedy episodes per segment in each of those evaluations.
     pub select_starts_per_segment: u32,
+    /// Polyak averaging: an exponential moving average of the online weights over about this
+    /// many environment steps is judged beside the latest network at each selection (0: off).
+    pub weight_average_steps: u64,
+    /// Selection judges each network in the nominal world too, on as many starts, and scores it
+    /// by the worst segment of both: a pick must serve the robot as built as well as its
+    /// variations.
+    pub judge_nominal: bool,
+    /// The best this many selected networks are judged again at the end of the run on
+    /// `final_starts_per_segment` fresh held-out starts, and the best of them is exported: one
+    /// evaluation on 30 starts per segment is too noisy to pick from alone.
+    pub finalists: usize,
+    pub final_starts_per_segment: u32,
     /// A resumable checkpoint is written every this many episodes.
     pub checkpoint_every_episodes: u64,
     /// Start from this f32 policy file's weights (a path from the working directory) instead of
@@ -120,11 +136,16 @@ impl Default for DqnConfig {
             parallel_envs: 16,
             steps_per_env_per_round: 8,
             randomize_ramp_episodes: 1500,
+            nominal_episode_fraction: 0.0,
             require_went_over: true,
             mirror_augment: false,
             symmetry: Symmetry::Mirror,
             select_every_episodes: 250,
             select_starts_per_segment: 30,
+            weight_average_steps: 20_000,
+            judge_nominal: true,
+            finalists: 4,
+            final_starts_per_segment: 100,
             checkpoint_every_episodes: 1000,
             init_policy: None,
         }
@@ -154,6 +175,9 @@ impl DqnConfig {
             symmetry: Symmetry::None,
             select_every_episodes: 0,
             select_starts_per_segment: 10,
+            weight_average_steps: 0,
+            judge_nominal: false,
+            finalists: 1,
             checkpoint_every_episodes: 100,
             ..Self::default()
         }
@@ -223,11 +247,16 @@ impl DqnConfig {
             ("steps_per_env_per_round", self.steps_per_env_per_round as u64),
             ("checkpoint_every_episodes", self.checkpoint_every_episodes),
             ("select_starts_per_segment", self.select_starts_per_segment as u64),
+            ("finalists", self.finalists as u64),
+            ("final_starts_per_segment", self.final_starts_per_segment as u64),
         ];
         for (name, value) in positive {
             if value == 0 {
                 return fail(name, &value, "must be > 0");
             }
+        }
+        if !(0.0..=1.0).contains(&self.nominal_episode_fraction) {
+            return fail("nominal_episode_fraction", &self.nominal_episode_fraction, "must lie in [0, 1]");
         }
         if !(self.updates_per_env_step.is_finite() && self.updates_per_env_step >= 0.0) {
             return fail("updates_per_env_step", &self.updates_per_env_step, "must be a finite number >= 0");
@@ -320,6 +349,13 @@ mod tests {
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "mirror_augment", .. })));
         let c = DqnConfig { init_policy: Some("policy.postcard".into()), normalisation: NormalisationKind::Warmup, ..DqnConfig::default() };
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "init_policy", .. })));
+        for (c, name) in [
+            (DqnConfig { nominal_episode_fraction: 1.5, ..DqnConfig::default() }, "nominal_episode_fraction"),
+            (DqnConfig { finalists: 0, ..DqnConfig::default() }, "finalists"),
+            (DqnConfig { final_starts_per_segment: 0, ..DqnConfig::default() }, "final_starts_per_segment"),
+        ] {
+            assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: n, .. }) if n == name), "{name}");
+        }
         let c: DqnConfig = toml::from_str("symmetry = \"mirror\"").unwrap();
         assert_eq!(c.symmetry, Symmetry::Mirror);
     }

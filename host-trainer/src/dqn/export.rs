@@ -92,10 +92,13 @@ pub struct RunSummary {
     /// (episode, greedy selection score) of the exported network, if selection ran.
     pub selected_episode: Option<u64>,
     pub selected_score: Option<f32>,
+    pub selected_network: Option<super::metrics::JudgedNetwork>,
     pub last100_mean_return: f32,
     pub last100_goal_rate: f32,
     /// Every greedy evaluation of the run: the learning curve behind the selected network.
     pub selections: Vec<super::metrics::SelectionRecord>,
+    /// The best selections judged again on fresh starts at the end; the exported one is the best.
+    pub finals: Vec<super::metrics::SelectionRecord>,
     pub files: PolicyFiles,
 }
 
@@ -118,9 +121,11 @@ pub fn write_run(dir: &Path, env: &mut Env, config: &DqnConfig, segments: &[Segm
         wall_s: outcome.wall_s,
         selected_episode: outcome.selected.map(|s| s.0),
         selected_score: outcome.selected.map(|s| s.1),
+        selected_network: outcome.selected_network,
         last100_mean_return,
         last100_goal_rate,
         selections: outcome.selections.clone(),
+        finals: outcome.finals.clone(),
         files,
     };
     let json = dir.join("summary.json");

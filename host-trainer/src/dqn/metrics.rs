@@ -36,9 +36,20 @@ pub struct EpisodeRecord {
 pub struct SelectionRecord {
     pub episode: u64,
     pub env_steps: u64,
+    pub network: JudgedNetwork,
     /// Fraction of starts that reached the goal by going over, in the worst segment.
     pub worst_segment: f32,
     pub all_segments: f32,
+}
+
+/// Which network of an episode a selection judged.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JudgedNetwork {
+    /// The online network as it stood.
+    Latest,
+    /// The Polyak average of the recent online weights (`weight_average_steps`).
+    Average,
 }
 
 /// The per-episode table in a run's folder.

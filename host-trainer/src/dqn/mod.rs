@@ -5,6 +5,7 @@
 //! and its `StateStack`, so training and deployment run the same code.
 
 pub mod agent;
+pub mod average;
 pub mod bench;
 pub mod config;
 pub mod export;

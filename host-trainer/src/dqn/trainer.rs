@@ -15,8 +15,10 @@
 //!   TD targets from the target network, double DQN optional (`agent::td_targets`), the Huber
 //!   or MSE loss and one Adam step ([`Agent::update`]);
 //! - sync: the target network copies the online one every `target_sync_episodes`
-//!   ([`Trainer::run`]); every `select_every_episodes` the greedy network is judged on held-out
-//!   starts and the best kept (`Trainer::select`).
+//!   ([`Trainer::run`]); every `select_every_episodes` the greedy network, and the Polyak
+//!   average of the recent weights (`average.rs`), are judged on held-out starts and the best
+//!   `finalists` kept (`Trainer::select`); at the end they are judged again on more, fresh starts
+//!   and the best is exported (`Trainer::judge_finalists`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -30,8 +32,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::agent::Agent;
+use super::average::WeightAverage;
 use super::config::{DqnConfig, NormalisationKind};
-use super::metrics::{EpisodeRecord, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
+use super::metrics::{EpisodeRecord, JudgedNetwork, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{Env, Info, Segment, Start};
@@ -48,6 +51,8 @@ pub const D_IN: usize = STACK_LEN * OBS_LEN;
 const TRAIN_SEED_SALT: u64 = 0x7452_4149_4e00_0000;
 const EXPLORE_SEED_SALT: u64 = 0x4558_504c_4f52_0000;
 const SELECT_SEED_SALT: u64 = 0x5345_4c45_4354_0000;
+const FINAL_SEED_SALT: u64 = 0x4649_4e41_4c00_0000;
+const NOMINAL_SEED_SALT: u64 = 0x4e4f_4d49_4e00_0000;
 pub const CALIBRATE_SEED_SALT: u64 = 0x4341_4c49_4200_0000;
 
 /// A deterministic, well-mixed seed for item `index` of stream `salt` in run `seed` (SplitMix64).
@@ -56,6 +61,18 @@ pub fn derived_seed(seed: u64, salt: u64, index: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
+}
+
+/// The fraction of every randomisation range training episode `index` draws from: the ramp's
+/// width, or 0 (the nominal world) for the `nominal_episode_fraction` of episodes.
+fn episode_width(c: &DqnConfig, index: u64) -> f32 {
+    let nominal = unit_draw(derived_seed(c.seed, NOMINAL_SEED_SALT, index)) < c.nominal_episode_fraction;
+    if nominal { 0.0 } else { c.randomization_width(index) }
+}
+
+/// A number in [0, 1) from a derived seed's top 24 bits.
+fn unit_draw(seed: u64) -> f32 {
+    (seed >> 40) as f32 / (1u64 << 24) as f32
 }
 
 /// The base seed of best-network selection's held-out starts in run `seed` (for `eval`'s
@@ -83,17 +100,26 @@ impl RngState {
     }
 }
 
-/// The best network seen by the periodic greedy evaluations.
+/// One of the best networks seen by the periodic greedy evaluations, with its evaluation (the
+/// worst segment's fraction that reached the goal by going over decides: the targets hold in
+/// every segment, so a network strong on average but weak in one segment should lose).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct BestNetwork {
-    pub episode: u64,
-    /// The worst segment's fraction of selection starts that reached the goal by going over the
-    /// sphere: the targets hold in every segment, so a network strong on average but weak in one
-    /// segment should lose.
-    pub score: f32,
-    /// The same fraction over all segments: breaks ties of `score`.
-    pub overall: f32,
+pub struct Candidate {
+    pub record: SelectionRecord,
     pub weights: Vec<u8>,
+}
+
+impl Candidate {
+    /// Better first: the worst segment, then all segments, then the later network.
+    fn rank(&self) -> (f32, f32, u64) {
+        (self.record.worst_segment, self.record.all_segments, self.record.episode)
+    }
+}
+
+/// Sorts best first and keeps `keep`.
+fn keep_best(candidates: &mut Vec<Candidate>, keep: usize) {
+    candidates.sort_by(|a, b| b.rank().partial_cmp(&a.rank()).unwrap_or(std::cmp::Ordering::Equal));
+    candidates.truncate(keep);
 }
 
 /// An episode still running at a checkpoint: its physics is rebuilt on resume by replaying its
@@ -127,8 +153,13 @@ struct RunState {
     normaliser: Option<Normaliser>,
     /// The acting copy of the online network (policy-core f32 file), re-exported every round.
     acting: Vec<u8>,
-    best: Option<BestNetwork>,
+    average: WeightAverage,
+    /// The best `finalists` networks so far, best first; after the final judgement only the
+    /// exported one, scored on the final starts.
+    candidates: Vec<Candidate>,
     selections: Vec<SelectionRecord>,
+    /// The final judgement of the candidates, once the run has finished.
+    finals: Vec<SelectionRecord>,
     records: Vec<EpisodeRecord>,
     wall_s: f64,
 }
@@ -182,7 +213,9 @@ pub struct TrainOutcome {
     /// The exported network: the best one selected, or the last one.
     pub network: FloatNetwork,
     pub selected: Option<(u64, f32)>,
+    pub selected_network: Option<JudgedNetwork>,
     pub selections: Vec<SelectionRecord>,
+    pub finals: Vec<SelectionRecord>,
     pub records: Vec<EpisodeRecord>,
     pub env_steps: u64,
     pub updates: u64,
@@ -245,7 +278,7 @@ impl Collect<'_> {
     fn start(&self, slot: &mut Slot, index: u64) {
         let c = self.config;
         let segment = self.segment_of(index);
-        slot.env.set_randomization_width(c.randomization_width(index));
+        slot.env.set_randomization_width(episode_width(c, index));
         let first = slot.env.reset(derived_seed(c.seed, TRAIN_SEED_SALT, index), Start::Segment(segment));
         let mut stack = StateStack::new();
         stack.push(&first);
@@ -434,8 +467,10 @@ impl Trainer {
                 replay: ReplayBuffer::new(D_IN, c.replay_capacity),
                 normaliser: None,
                 acting: Vec::new(),
-                best: None,
+                average: WeightAverage::default(),
+                candidates: Vec::new(),
                 selections: Vec::new(),
+                finals: Vec::new(),
                 records: Vec::new(),
                 wall_s: 0.0,
             }
@@ -522,21 +557,27 @@ impl Trainer {
                 self.write_live(true)?;
             }
         }
+        if self.all_done() && self.run.finals.is_empty() && self.run.candidates.len() > 1 {
+            self.judge_finalists()?;
+        }
         self.run.wall_s = wall_before + started.elapsed().as_secs_f64();
         self.checkpoint()?;
         self.write_live(!self.all_done())?;
         if let Some(bar) = &self.progress {
             bar.finish();
         }
-        let network = match &self.run.best {
+        let best = self.run.candidates.first();
+        let network = match best {
             Some(best) => FloatNetwork::from_network(&Network::from_bytes(&best.weights).map_err(TrainError::Export)?)
                 .ok_or_else(|| TrainError::State { path: CHECKPOINT_DIR.into(), message: "the selected network is not an f32 network".into() })?,
             None => self.agent.export(STACK_LEN),
         };
         Ok(TrainOutcome {
             network,
-            selected: self.run.best.as_ref().map(|b| (b.episode, b.score)),
+            selected: best.map(|b| (b.record.episode, b.record.worst_segment)),
+            selected_network: best.map(|b| b.record.network),
             selections: self.run.selections.clone(),
+            finals: self.run.finals.clone(),
             records: self.run.records.clone(),
             env_steps: self.run.env_steps,
             updates: self.agent.updates(),
@@ -578,7 +619,11 @@ impl Trainer {
         self.store(outputs, loss, wall_before + started.elapsed().as_secs_f64());
         self.start_learning_once_warm(c);
         if self.run.normaliser.is_some() {
-            self.run.acting = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
+            let latest = self.agent.export(STACK_LEN);
+            if c.weight_average_steps > 0 {
+                self.run.average.update(&latest, round_steps, c.weight_average_steps);
+            }
+            self.run.acting = latest.encode().map_err(TrainError::Export)?;
         }
         Ok(())
     }
@@ -636,45 +681,86 @@ impl Trainer {
         self.run.normaliser = Some(normaliser);
     }
 
-    /// Greedy episodes on the held-out selection starts (the training scenario, every range at
-    /// full width); keeps the network if it is the best so far.
-    fn select(&mut self) -> Result<(), TrainError> {
-        let weights = self.agent.export(STACK_LEN).encode().map_err(TrainError::Export)?;
-        let c = &self.spec.config;
-        let outcomes = {
-            let network = Network::from_bytes(&weights).map_err(TrainError::Export)?;
-            TrainedController::new(network.clone()).map_err(TrainError::Export)?;
-            let factory = |_: Segment, _: u64| -> Box<dyn crate::controller::Controller + '_> {
-                Box::new(TrainedController::new(network.clone()).expect("validated just above"))
-            };
-            run_episodes(&self.spec.scenario, &self.spec.segments, c.select_starts_per_segment, selection_seed(c.seed), &factory)?
+    /// Greedy episodes of `weights` on `starts_per_segment` held-out starts per segment from base
+    /// seed `seed`, in the training scenario (every range at full width) and, with
+    /// `judge_nominal`, in its nominal world too: the worst and the mean over those segments'
+    /// fractions that reached the goal by going over.
+    fn judge(&self, weights: &[u8], starts_per_segment: u32, seed: u64) -> Result<(f32, f32), TrainError> {
+        let network = Network::from_bytes(weights).map_err(TrainError::Export)?;
+        TrainedController::new(network.clone()).map_err(TrainError::Export)?;
+        let factory = |_: Segment, _: u64| -> Box<dyn crate::controller::Controller + '_> {
+            Box::new(TrainedController::new(network.clone()).expect("validated just above"))
         };
-        let rates: Vec<f32> = self
-            .spec
-            .segments
-            .iter()
-            .map(|&segment| {
+        let scenario = &self.spec.scenario;
+        let nominal = (self.spec.config.judge_nominal && scenario.randomize.is_some()).then(|| scenario.nominal());
+        let mut rates = Vec::new();
+        for world in std::iter::once(scenario).chain(nominal.as_ref()) {
+            let outcomes = run_episodes(world, &self.spec.segments, starts_per_segment, seed, &factory)?;
+            rates.extend(self.spec.segments.iter().map(|&segment| {
                 let climbed = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && o.went_over).count();
-                climbed as f32 / c.select_starts_per_segment as f32
-            })
-            .collect();
-        let score = rates.iter().copied().fold(1.0, f32::min);
-        let overall = rates.iter().sum::<f32>() / rates.len().max(1) as f32;
-        self.run.selections.push(SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, worst_segment: score, all_segments: overall });
-        if self.run.best.as_ref().is_none_or(|b| (score, overall) >= (b.score, b.overall)) {
-            self.run.best = Some(BestNetwork { episode: self.run.episode, score, overall, weights });
+                climbed as f32 / starts_per_segment as f32
+            }));
         }
-        if let Some(bar) = &self.progress {
-            let best = self.run.best.as_ref().map_or(0.0, |b| b.score * 100.0);
-            let line = format!(
-                "episode {}: greedy selection, worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
+        let worst = rates.iter().copied().fold(1.0, f32::min);
+        Ok((worst, rates.iter().sum::<f32>() / rates.len().max(1) as f32))
+    }
+
+    /// Judges the latest network and the weight average on the selection starts; keeps the best
+    /// `finalists` networks seen so far.
+    fn select(&mut self) -> Result<(), TrainError> {
+        let c = self.spec.config.clone();
+        let latest = self.agent.export(STACK_LEN);
+        let average = (c.weight_average_steps > 0).then(|| self.run.average.network(&latest)).flatten();
+        let judged = [(JudgedNetwork::Latest, Some(latest)), (JudgedNetwork::Average, average)];
+        for (kind, network) in judged {
+            let Some(network) = network else { continue };
+            let weights = network.encode().map_err(TrainError::Export)?;
+            let (score, overall) = self.judge(&weights, c.select_starts_per_segment, selection_seed(c.seed))?;
+            let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: score, all_segments: overall };
+            self.run.selections.push(record.clone());
+            self.run.candidates.push(Candidate { record, weights });
+            keep_best(&mut self.run.candidates, c.finalists);
+            let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
+            self.log(&format!(
+                "episode {}: greedy selection ({kind:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
                 self.run.episode,
                 score * 100.0,
                 overall * 100.0
-            );
-            if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+            ));
         }
         Ok(())
+    }
+
+    /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts;
+    /// the best of them is kept, scored on those starts.
+    fn judge_finalists(&mut self) -> Result<(), TrainError> {
+        let c = self.spec.config.clone();
+        let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
+        let mut judged = Vec::new();
+        for candidate in std::mem::take(&mut self.run.candidates) {
+            let (score, overall) = self.judge(&candidate.weights, c.final_starts_per_segment, seed)?;
+            let record = SelectionRecord { worst_segment: score, all_segments: overall, ..candidate.record.clone() };
+            self.log(&format!(
+                "final judgement: episode {} ({:?}), worst segment {:.1}%, all {:.1}% on {} starts per segment",
+                record.episode,
+                record.network,
+                score * 100.0,
+                overall * 100.0,
+                c.final_starts_per_segment
+            ));
+            self.run.finals.push(record.clone());
+            judged.push(Candidate { record, weights: candidate.weights });
+        }
+        keep_best(&mut judged, 1);
+        self.run.candidates = judged;
+        Ok(())
+    }
+
+    /// A line above the progress bar, or on stderr without one.
+    fn log(&self, line: &str) {
+        if let Some(bar) = &self.progress {
+            if bar.is_hidden() { eprintln!("{line}") } else { bar.println(line) }
+        }
     }
 
     fn show_progress(&self, before: u64, wall_s: f64) {
@@ -758,4 +844,22 @@ fn mirrored_action(action: u8) -> u8 {
 
 fn segment_names(segments: &[Segment]) -> Vec<String> {
     segments.iter().map(|s| s.to_string()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_nominal_share_of_episodes_is_drawn_by_seed() {
+        let c = DqnConfig { randomize_ramp_episodes: 100, nominal_episode_fraction: 0.25, ..DqnConfig::default() };
+        let widths: Vec<f32> = (100..10_100).map(|i| episode_width(&c, i)).collect();
+        let nominal = widths.iter().filter(|&&w| w == 0.0).count() as f32 / widths.len() as f32;
+        assert!((nominal - 0.25).abs() < 0.02, "{nominal}");
+        assert!(widths.iter().all(|&w| w == 0.0 || w == 1.0));
+        assert_eq!(widths, (100..10_100).map(|i| episode_width(&c, i)).collect::<Vec<_>>(), "the same seed draws the same episodes");
+        assert_ne!(widths, (100..10_100).map(|i| episode_width(&DqnConfig { seed: 2, ..c.clone() }, i)).collect::<Vec<_>>());
+        let ramp_only = DqnConfig { nominal_episode_fraction: 0.0, ..c };
+        assert_eq!((episode_width(&ramp_only, 50), episode_width(&ramp_only, 5000)), (0.5, 1.0));
+    }
 }
