@@ -1,7 +1,8 @@
 //! `bench`: how fast the simulation runs, on 1 and 2 threads.
 //!
 //! The work is the random baseline's episodes (contacts of every kind: robot on sphere, tracks
-//! on ground), split over a rayon pool of the given size.
+//! on ground), split over a rayon pool of the given size. `--peer mujoco` also times a MuJoCo
+//! model of the same scene ([`crate::peer`]) in rounds alternating with rapier's single thread.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -12,11 +13,14 @@ use crate::baseline::Baseline;
 use crate::env::{EnvError, Segment};
 use crate::cli::{ScenarioArg, WriteError, write_json};
 use crate::episodes::run_episodes;
+use crate::peer::{PeerBench, PeerError, PeerKind, PeerRound, PeerScene};
 use crate::scenario::{Scenario, ScenarioError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct SimBench {
     pub threads: usize,
+    /// Control steps run, all threads together.
+    pub control_steps: u64,
     pub control_steps_per_s: f64,
     /// Simulated seconds per wall-clock second, all threads together.
     pub real_time_factor: f64,
@@ -32,6 +36,19 @@ pub struct BenchArgs {
     /// JSON file to write; an existing file keeps its other sections.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Also time this simulator on the same scene, in rounds alternating with rapier's single
+    /// thread (`peers` in the JSON). mujoco: needs Python with numpy and mujoco.
+    #[arg(long, value_enum)]
+    pub peer: Option<PeerKind>,
+    /// The Python that runs the peer.
+    #[arg(long, default_value = "python3", requires = "peer")]
+    pub python: PathBuf,
+    /// Alternating rounds of rapier and the peer; medians are reported.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..), requires = "peer")]
+    pub peer_rounds: u32,
+    /// Write the scene the peer script is given (to run host-trainer/peers/mujoco_peer.py by hand).
+    #[arg(long, requires = "peer")]
+    pub peer_scene: Option<PathBuf>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +63,8 @@ pub enum BenchError {
     Write(#[from] WriteError),
     #[error("{path} exists but is not a JSON object: {message}")]
     Existing { path: String, message: String },
+    #[error(transparent)]
+    Peer(#[from] PeerError),
 }
 
 /// Steps the random baseline on a pool of `threads` threads and measures the throughput.
@@ -57,11 +76,39 @@ pub fn measure(scenario: &Scenario, threads: usize, episodes_per_segment: u32) -
     let wall_s = started.elapsed().as_secs_f64();
     let steps: u64 = outcomes.iter().map(|o| o.steps as u64).sum();
     let control_steps_per_s = steps as f64 / wall_s;
-    Ok(SimBench { threads, control_steps_per_s, real_time_factor: control_steps_per_s * scenario.task.control_step_s as f64 })
+    Ok(SimBench { threads, control_steps: steps, control_steps_per_s, real_time_factor: control_steps_per_s * scenario.task.control_step_s as f64 })
+}
+
+/// Alternates rapier's single-thread bench with the peer on as many physics steps, `rounds` times.
+pub fn measure_peer(scenario: &Scenario, python: &std::path::Path, rounds: u32, episodes_per_segment: u32) -> Result<PeerBench, BenchError> {
+    let substeps = scenario.substeps() as f64;
+    let mut results = Vec::new();
+    let mut runs = Vec::new();
+    for round in 0..rounds {
+        let rapier = measure(scenario, 1, episodes_per_segment)?;
+        let scene = PeerScene::new(scenario, rapier.control_steps, round as u64 + 1).map_err(PeerError::from)?;
+        let run = crate::peer::run_mujoco(python, &scene)?;
+        results.push(PeerRound {
+            physics_steps: run.physics_steps,
+            rapier_us_per_physics_step: 1e6 / (rapier.control_steps_per_s * substeps),
+            peer_us_per_physics_step: run.us_per_physics_step,
+        });
+        runs.push(run);
+    }
+    let rapier_contacts = crate::peer::rapier_mean_contacts(scenario, 1).map_err(PeerError::from)?;
+    Ok(PeerBench::from_rounds(&results, &runs, rapier_contacts))
 }
 
 pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
     let scenario = args.scenario.load()?;
+    // Before any measurement: a missing Python or package fails at once, by name.
+    if let Some(peer) = args.peer {
+        let version = crate::peer::probe(&args.python)?;
+        println!("peer {}: {} (MuJoCo {version})", peer.name(), args.python.display());
+        if let Some(path) = &args.peer_scene {
+            PeerScene::new(&scenario, 1000, 1).map_err(PeerError::from)?.write(path)?;
+        }
+    }
     let results = [1, 2].map(|threads| measure(&scenario, threads, args.episodes_per_segment));
     let mut sim = Vec::new();
     for r in results {
@@ -72,6 +119,20 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
     if let [one, two] = sim.as_slice() {
         println!("speed-up on 2 threads: {:.2}x", two.control_steps_per_s / one.control_steps_per_s);
     }
+    let peer = match args.peer {
+        Some(kind) => {
+            let p = measure_peer(&scenario, &args.python, args.peer_rounds, args.episodes_per_segment)?;
+            println!(
+                "peer {} {}: {:.2} us per physics step (Python around it {:.2} us, not counted), rapier beside it {:.2} us: rapier / {} = {:.2} ({})",
+                kind.name(), p.version, p.us_per_physics_step, p.driver_us_per_physics_step, p.rapier_us_per_physics_step, kind.name(), p.ratio_rapier_to_peer,
+                if p.rounds == 1 { "1 round".to_string() } else { format!("median of {} rounds", p.rounds) }
+            );
+            let c = p.rapier_mean_contacts;
+            println!("contacts per physics step: {} {:.2}, rapier {:.2} touching ({:.2} with its speculative ones)", kind.name(), p.mean_contacts, c.touching, c.solver);
+            Some((kind, p))
+        }
+        None => None,
+    };
     let dqn = crate::dqn::bench::measure();
     println!("dqn: update {:.3} ms (batch 64), {:.3} ms (batch 256); decision {:.1} us", dqn.update_ms_batch64, dqn.update_ms_batch256, dqn.decision_us);
     if let Some(path) = &args.json {
@@ -87,6 +148,13 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
         let unwritable = |e: serde_json::Error| WriteError { path: path.clone(), source: std::io::Error::other(e) };
         doc.insert("sim".into(), serde_json::to_value(&sim).map_err(unwritable)?);
         doc.insert("dqn".into(), serde_json::to_value(dqn).map_err(unwritable)?);
+        if let Some((kind, p)) = peer {
+            let peers = doc.entry("peers").or_insert_with(|| serde_json::Value::Object(serde_json::Map::new()));
+            if !peers.is_object() {
+                *peers = serde_json::Value::Object(serde_json::Map::new());
+            }
+            peers.as_object_mut().expect("made an object just above").insert(kind.name().into(), serde_json::to_value(p).map_err(unwritable)?);
+        }
         write_json(path, &doc)?;
     }
     Ok(())

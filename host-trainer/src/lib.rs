@@ -11,6 +11,7 @@ pub mod eval;
 pub mod feasibility;
 pub mod golden;
 pub mod page;
+pub mod peer;
 pub mod picture;
 pub mod quantise;
 pub mod record;

@@ -22,7 +22,7 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Search action sequences for one that goes over the sphere: is this world climbable at all? (The scenario's nominal world: ranges are not drawn.)
     Feasibility(feasibility::FeasibilityArgs),
-    /// Measure the simulation's speed on 1 and 2 threads.
+    /// Measure the simulation's speed on 1 and 2 threads (and beside MuJoCo on the same scene: --peer mujoco).
     Bench(bench::BenchArgs),
     /// Train a DQN policy (one network over D1-D5, or one per segment).
     Train(train::TrainArgs),

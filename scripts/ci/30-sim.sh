@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # host-trainer simulation (issue 3): unit tests, the fidelity suite (figures written to
-# target/reports/sim.json), and smoke runs of eval, replay and bench. Release builds: the
-# physics is about 30x slower in debug. The DQN tests run in 35-dqn.sh.
+# target/reports/sim.json), and smoke runs of eval, replay and bench (with the MuJoCo speed peer
+# beside rapier, issue 16). Release builds: the physics is about 30x slower in debug. The DQN tests
+# run in 35-dqn.sh.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 # replay's picture labels use DejaVu Sans.
 scripts/need apt fonts-dejavu-core
+# bench --peer mujoco: host-trainer/peers/mujoco_peer.py.
+scripts/need pip numpy mujoco
 
 cargo test --release -p host-trainer --lib -- --skip dqn::
 cargo test --release -p host-trainer --test sim_fidelity -- --test-threads 2
+cargo test --release -p host-trainer --test bench_peer
 
 out=target/reports/sim-smoke
 mkdir -p "$out"
@@ -64,4 +68,11 @@ assert doc["entry_p_m"] == -0.005, doc
 assert len(doc["rounds"]) in (1, 2) and doc["episodes"] == 8 * len(doc["rounds"]), doc
 assert doc["best_script"].count("x") == 12 and doc["found"] == (doc["best"]["went_over"] and doc["best"]["reached_goal"]), doc
 PY
-run bench --episodes-per-segment 2 --json "$out/bench.json"
+run bench --peer mujoco --episodes-per-segment 2 --json "$out/bench.json"
+python3 - "$out/bench.json" <<'PY'
+import json, math, sys
+peer = json.load(open(sys.argv[1]))["peers"]["mujoco"]
+for key in ["us_per_physics_step", "rapier_us_per_physics_step", "ratio_rapier_to_peer", "mean_contacts"]:
+    assert math.isfinite(peer[key]) and peer[key] > 0, (key, peer)
+assert peer["rounds"] == 3 and len(peer["per_round"]) == 3, peer
+PY

@@ -14,8 +14,7 @@ const TRACK_END_SEGMENTS: usize = 8;
 /// (x right, z up).
 pub fn track_profile_xz(robot: &RobotParams) -> Vec<[f32; 2]> {
     let r = robot.sprocket_radius_m;
-    let half_straight = robot.track_length_m / 2.0 - r;
-    let axle_z = r - robot.origin_height_m;
+    let (half_straight, axle_z) = track_axles_xz(robot);
     let mut profile = Vec::with_capacity(2 * (TRACK_END_SEGMENTS + 1));
     for (axle_x, start_angle) in [(half_straight, -std::f32::consts::FRAC_PI_2), (-half_straight, std::f32::consts::FRAC_PI_2)] {
         for i in 0..=TRACK_END_SEGMENTS {
@@ -24,6 +23,12 @@ pub fn track_profile_xz(robot: &RobotParams) -> Vec<[f32; 2]> {
         }
     }
     profile
+}
+
+/// The sprocket axles of a track in the robot's x-z plane: how far ahead of and behind the origin
+/// they are (half the straight run) and their height.
+pub fn track_axles_xz(robot: &RobotParams) -> (f32, f32) {
+    (robot.track_length_m / 2.0 - robot.sprocket_radius_m, robot.sprocket_radius_m - robot.origin_height_m)
 }
 
 /// The lateral centre of a track in the robot frame.

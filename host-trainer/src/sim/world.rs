@@ -169,6 +169,13 @@ impl SimWorld {
             .fold(0.0, f32::max)
     }
 
+    /// Contact points the solver works on in this step, all pairs: (all, touching). The others are
+    /// speculative, within the prediction distance but not yet touching.
+    pub fn solver_contacts(&self) -> (usize, usize) {
+        let contacts = || self.physics.narrow_phase.contact_pairs().flat_map(|pair| pair.manifolds().iter()).flat_map(|m| m.data.solver_contacts.iter());
+        (contacts().count(), contacts().filter(|c| c.dist <= 0.0).count())
+    }
+
     /// Current sprocket speeds (after the motor lag).
     pub fn drive(&self) -> SprocketVelocities {
         self.drive
