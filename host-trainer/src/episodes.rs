@@ -79,6 +79,17 @@ pub fn run_episodes(
         .collect())
 }
 
+/// The median (the mean of the middle two for an even count); NaN for none.
+pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = values.into_iter().collect();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
 /// One segment's line of the evaluation report.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SegmentReport {
@@ -104,13 +115,8 @@ impl EvalReport {
             .iter()
             .map(|&segment| {
                 let mine: Vec<&EpisodeOutcome> = outcomes.iter().filter(|o| o.segment == segment).collect();
-                let mut reached_steps: Vec<u32> = mine.iter().filter(|o| o.reached_goal()).map(|o| o.steps).collect();
-                reached_steps.sort_unstable();
-                let median_steps_reached = match reached_steps.len() {
-                    0 => None,
-                    n if n % 2 == 1 => Some(reached_steps[n / 2] as f64),
-                    n => Some((reached_steps[n / 2 - 1] + reached_steps[n / 2]) as f64 / 2.0),
-                };
+                let reached_steps: Vec<f64> = mine.iter().filter(|o| o.reached_goal()).map(|o| o.steps as f64).collect();
+                let median_steps_reached = (!reached_steps.is_empty()).then(|| median(reached_steps));
                 let total: f64 = mine.iter().map(|o| o.episode_return as f64).sum();
                 SegmentReport {
                     segment: segment.name().to_string(),
@@ -133,5 +139,17 @@ impl EvalReport {
             out += &format!("{:<8}{:>9}{:>9}{:>11}{:>15}{:>13.2}\n", s.segment, s.episodes, s.reached, s.went_over, median, s.mean_return);
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_of_odd_even_and_none() {
+        assert_eq!(median([3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median([4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median([]).is_nan());
     }
 }

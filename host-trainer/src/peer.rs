@@ -14,6 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Segment;
+use crate::episodes::median;
 use crate::scenario::{GroundParams, PhysicsParams, Scenario};
 use crate::sim::world::SimError;
 use crate::sim::{SimWorld, SpherePlacement, geometry};
@@ -341,27 +342,9 @@ impl PeerBench {
     }
 }
 
-/// The median (the mean of the middle two for an even count); NaN for none.
-pub fn median(values: impl IntoIterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = values.into_iter().collect();
-    v.sort_by(f64::total_cmp);
-    match v.len() {
-        0 => f64::NAN,
-        n if n % 2 == 1 => v[n / 2],
-        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn median_of_odd_even_and_none() {
-        assert_eq!(median([3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median([4.0, 1.0, 2.0, 3.0]), 2.5);
-        assert!(median([]).is_nan());
-    }
 
     #[test]
     fn scene_is_the_scenario_and_rapier_start() {
