@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use host_trainer::baseline::RandomController;
-use host_trainer::dqn::metrics::JudgedNetwork;
+use host_trainer::dqn::metrics::{JudgedNetwork, SelectionRecord};
 use host_trainer::dqn::{DqnConfig, TRAINING_PAGE, TrainSpec, Trainer};
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::controller::Controller;
@@ -124,8 +124,8 @@ fn an_interrupted_run_resumes_as_the_same_run() {
 fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     let dir = scratch_dir("select");
     let config = DqnConfig { select_every_episodes: 2, select_starts_per_segment: 2, weight_average_steps: 500, finalists: 3, final_starts_per_segment: 4, ..small_config(6) };
-    let spec = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(config, dir.clone(), false) };
-    let outcome = Trainer::new(spec).unwrap().run(None).unwrap();
+    let first = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(config.clone(), dir.clone(), false) };
+    let outcome = Trainer::new(first).unwrap().run(None).unwrap();
     let kinds: Vec<JudgedNetwork> = outcome.selections.iter().map(|s| s.network).collect();
     assert!(kinds.contains(&JudgedNetwork::Latest) && kinds.contains(&JudgedNetwork::Average), "{kinds:?}");
     assert_eq!(outcome.finals.len(), 3, "the best 3 of {} judged networks are judged again", outcome.selections.len());
@@ -134,7 +134,25 @@ fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     assert_eq!(score, best.0, "the exported network is the best finalist");
     assert!(outcome.finals.iter().any(|f| f.episode == episode && Some(f.network) == outcome.selected_network));
     assert!([0.0, 0.25, 0.5, 0.75, 1.0].contains(&score), "score {score} is not a per-segment rate of 4 starts");
+    assert_eq!(finalists(&outcome.finals), best_selections(&outcome.selections, 3));
+    // A finished run extended: its new selections change the finalists, which are judged again.
+    let longer = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(DqnConfig { episodes: 12, ..config }, dir.clone(), true) };
+    let extended = Trainer::new(longer).unwrap().run(None).unwrap();
+    assert!(extended.selections.len() > outcome.selections.len());
+    assert_eq!(finalists(&extended.finals), best_selections(&extended.selections, 3));
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// (episode, network) of each record, in order.
+fn finalists(records: &[SelectionRecord]) -> Vec<(u64, JudgedNetwork)> {
+    records.iter().map(|r| (r.episode, r.network)).collect()
+}
+
+/// The `n` best selections, best first: worst segment, then all segments, then the later one.
+fn best_selections(selections: &[SelectionRecord], n: usize) -> Vec<(u64, JudgedNetwork)> {
+    let mut sorted = selections.to_vec();
+    sorted.sort_by(|a, b| (b.worst_segment, b.all_segments, b.episode).partial_cmp(&(a.worst_segment, a.all_segments, a.episode)).unwrap());
+    finalists(&sorted[..n])
 }
 
 #[test]

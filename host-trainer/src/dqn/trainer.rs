@@ -109,17 +109,13 @@ pub struct Candidate {
     pub weights: Vec<u8>,
 }
 
-impl Candidate {
-    /// Better first: the worst segment, then all segments, then the later network.
-    fn rank(&self) -> (f32, f32, u64) {
-        (self.record.worst_segment, self.record.all_segments, self.record.episode)
-    }
+/// Better is larger: the worst segment, then all segments, then the later network.
+fn rank(record: &SelectionRecord) -> (f32, f32, u64) {
+    (record.worst_segment, record.all_segments, record.episode)
 }
 
-/// Sorts best first and keeps `keep`.
-fn keep_best(candidates: &mut Vec<Candidate>, keep: usize) {
-    candidates.sort_by(|a, b| b.rank().partial_cmp(&a.rank()).unwrap_or(std::cmp::Ordering::Equal));
-    candidates.truncate(keep);
+fn by_rank(a: &SelectionRecord, b: &SelectionRecord) -> std::cmp::Ordering {
+    rank(a).partial_cmp(&rank(b)).unwrap_or(std::cmp::Ordering::Equal)
 }
 
 /// An episode still running at a checkpoint: its physics is rebuilt on resume by replaying its
@@ -154,11 +150,11 @@ struct RunState {
     /// The acting copy of the online network (policy-core f32 file), re-exported every round.
     acting: Vec<u8>,
     average: WeightAverage,
-    /// The best `finalists` networks so far, best first; after the final judgement only the
-    /// exported one, scored on the final starts.
+    /// The best `finalists` networks so far by their selection scores, best first.
     candidates: Vec<Candidate>,
     selections: Vec<SelectionRecord>,
-    /// The final judgement of the candidates, once the run has finished.
+    /// The final judgement of `candidates`, one record each in their order, once the run has
+    /// finished; emptied when a selection changes them (a finished run extended).
     finals: Vec<SelectionRecord>,
     records: Vec<EpisodeRecord>,
     wall_s: f64,
@@ -566,16 +562,16 @@ impl Trainer {
         if let Some(bar) = &self.progress {
             bar.finish();
         }
-        let best = self.run.candidates.first();
+        let best = self.exported();
         let network = match best {
-            Some(best) => FloatNetwork::from_network(&Network::from_bytes(&best.weights).map_err(TrainError::Export)?)
+            Some((best, _)) => FloatNetwork::from_network(&Network::from_bytes(&best.weights).map_err(TrainError::Export)?)
                 .ok_or_else(|| TrainError::State { path: CHECKPOINT_DIR.into(), message: "the selected network is not an f32 network".into() })?,
             None => self.agent.export(STACK_LEN),
         };
         Ok(TrainOutcome {
             network,
-            selected: best.map(|b| (b.record.episode, b.record.worst_segment)),
-            selected_network: best.map(|b| b.record.network),
+            selected: best.map(|(_, score)| (score.episode, score.worst_segment)),
+            selected_network: best.map(|(_, score)| score.network),
             selections: self.run.selections.clone(),
             finals: self.run.finals.clone(),
             records: self.run.records.clone(),
@@ -719,7 +715,9 @@ impl Trainer {
             let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: score, all_segments: overall };
             self.run.selections.push(record.clone());
             self.run.candidates.push(Candidate { record, weights });
-            keep_best(&mut self.run.candidates, c.finalists);
+            self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
+            self.run.candidates.truncate(c.finalists);
+            self.run.finals.clear();
             let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
             self.log(&format!(
                 "episode {}: greedy selection ({kind:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
@@ -731,13 +729,12 @@ impl Trainer {
         Ok(())
     }
 
-    /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts;
-    /// the best of them is kept, scored on those starts.
+    /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts.
     fn judge_finalists(&mut self) -> Result<(), TrainError> {
         let c = self.spec.config.clone();
         let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
-        let mut judged = Vec::new();
-        for candidate in std::mem::take(&mut self.run.candidates) {
+        let mut finals = Vec::with_capacity(self.run.candidates.len());
+        for candidate in &self.run.candidates {
             let (score, overall) = self.judge(&candidate.weights, c.final_starts_per_segment, seed)?;
             let record = SelectionRecord { worst_segment: score, all_segments: overall, ..candidate.record.clone() };
             self.log(&format!(
@@ -748,12 +745,21 @@ impl Trainer {
                 overall * 100.0,
                 c.final_starts_per_segment
             ));
-            self.run.finals.push(record.clone());
-            judged.push(Candidate { record, weights: candidate.weights });
+            finals.push(record);
         }
-        keep_best(&mut judged, 1);
-        self.run.candidates = judged;
+        self.run.finals = finals;
         Ok(())
+    }
+
+    /// The network to export with the score it is chosen by: the finalist that did best in the
+    /// final judgement, or, without one, the best selection.
+    fn exported(&self) -> Option<(&Candidate, &SelectionRecord)> {
+        let (candidates, finals) = (&self.run.candidates, &self.run.finals);
+        if finals.len() == candidates.len() {
+            candidates.iter().zip(finals).max_by(|a, b| by_rank(a.1, b.1))
+        } else {
+            candidates.first().map(|c| (c, &c.record))
+        }
     }
 
     /// A line above the progress bar, or on stderr without one.
