@@ -181,6 +181,37 @@ fn flat_ground_kinematics_match_ideal_tracks() {
     assert!(pivot_yaw < 0.0 && pivot_m_s > 0.2 * belt_m_s && pivot_m_s < 0.7 * belt_m_s, "pivot {pivot_m_s} m/s {pivot_yaw} rad/s");
 }
 
+/// Entry points across the belly the start test places the sphere at, 4 mm apart.
+const START_P_M: [f32; 16] = [0.0, 0.004, 0.008, 0.012, 0.016, 0.020, 0.024, 0.028, 0.032, 0.036, 0.040, 0.044, 0.048, 0.052, 0.056, 0.060];
+
+/// The start touches without overlapping at every entry point. Where the ball fits under the belly
+/// (|p| <= 24 mm) the robot rests on it and nothing moves; wider out the ball would cut a track's
+/// inner flank there, so it starts ahead of the track's rounded nose, the robot's front has no
+/// support and it tips forward onto the ball, which squeezes out sideways (docs/simulation.md).
+/// Both are measured with the tracks stopped for 1 s and written to sim.json.
+#[test]
+fn starts_touch_without_overlap_and_the_inner_ones_rest() {
+    let scenario = Scenario::default();
+    let mut rows = Vec::new();
+    for p in START_P_M {
+        let mut world = SimWorld::new(&scenario, SpherePlacement::Resting { entry_p_m: p }).unwrap();
+        let sphere_start = world.sphere_position_m();
+        world.step(Action::Stop.track_command());
+        let first_overlap_m = world.sphere_penetration_m();
+        while world.time_s() < 1.0 {
+            world.step(Action::Stop.track_command());
+        }
+        let sphere_moved_m = (world.sphere_position_m() - sphere_start).length();
+        println!("p {p:.3} m: first-step overlap {:.2} mm, sphere moved {:.1} mm in 1 s", first_overlap_m * 1e3, sphere_moved_m * 1e3);
+        assert!(first_overlap_m < 0.0005, "p = {p}: the start overlaps by {first_overlap_m} m");
+        if p <= 0.024 {
+            assert!(sphere_moved_m < 0.001, "p = {p}: the sphere under the belly moved {sphere_moved_m} m with the tracks stopped");
+        }
+        rows.push(json!({"entry_p_m": p, "first_step_overlap_m": first_overlap_m, "sphere_moved_in_1_s_m": sphere_moved_m}));
+    }
+    record("start_settling", Value::Array(rows));
+}
+
 #[test]
 fn the_sphere_neither_tunnels_nor_sinks() {
     let scenario = Scenario::default();
