@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use policy_core::Symmetry;
 use serde::{Deserialize, Serialize};
 
-use crate::env::Info;
+use crate::env::{EndReason, Info};
 
 /// Loss between Q(s, a) and its TD target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -80,6 +80,11 @@ pub struct DqnConfig {
     /// that reaches the goal by going around it learns -R_T instead of +R_T. The paper's reward
     /// does not tell the two apart; its setting (dense obstacles) assumes the robot climbs.
     pub require_went_over: bool,
+    /// An episode cut off by the step limit is a time limit, not a failure the state shows (the
+    /// state has no clock): it learns without the -R_T the paper pays then and bootstraps from
+    /// its last state, as a truncated Gymnasium episode does (Pardo et al. 2018, "Time Limits in
+    /// Reinforcement Learning"). Off: the paper's terminal -R_T.
+    pub bootstrap_step_limit: bool,
     /// Store every transition a second time seen in a mirror (y -> -y, actions left <-> right).
     pub mirror_augment: bool,
     /// `mirror`: the network learns the starts with p <= 0 only and answers p > 0 in the mirror
@@ -138,6 +143,7 @@ impl Default for DqnConfig {
             randomize_ramp_episodes: 1500,
             nominal_episode_fraction: 0.0,
             require_went_over: true,
+            bootstrap_step_limit: false,
             mirror_augment: false,
             symmetry: Symmetry::Mirror,
             select_every_episodes: 250,
@@ -172,6 +178,7 @@ impl DqnConfig {
             steps_per_env_per_round: 1,
             randomize_ramp_episodes: 0,
             require_went_over: false,
+            bootstrap_step_limit: false,
             symmetry: Symmetry::None,
             select_every_episodes: 0,
             select_starts_per_segment: 10,
@@ -197,11 +204,19 @@ pub enum ConfigError {
 impl DqnConfig {
     /// The reward the learner stores for one step, shaped by this config: with
     /// `require_went_over`, reaching the goal round the sphere pays the terminal penalty instead
-    /// of the reward (the paper's reward pays both alike); then times `reward_scale`.
+    /// of the reward (the paper's reward pays both alike); with `bootstrap_step_limit` the step
+    /// limit pays none; then times `reward_scale`.
     pub fn learned_reward(&self, reward: f32, info: &Info, done: bool, terminal_reward: f32) -> f32 {
         let went_around = done && info.reached_goal() && !info.went_over;
         let reward = if went_around && self.require_went_over { reward - 2.0 * terminal_reward } else { reward };
+        let reward = if self.bootstraps(info) { reward + terminal_reward } else { reward };
         reward * self.reward_scale
+    }
+
+    /// Whether the step that ended with `info` is learned as a truncation: the target goes on
+    /// from the last state instead of stopping there.
+    pub fn bootstraps(&self, info: &Info) -> bool {
+        self.bootstrap_step_limit && info.end == Some(EndReason::StepLimit)
     }
 }
 

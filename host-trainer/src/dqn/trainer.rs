@@ -331,7 +331,7 @@ impl Collect<'_> {
         ep.actions.push(action.index() as u8);
         let learned_reward = c.learned_reward(result.reward, &result.info, result.done, self.terminal_reward);
         ep.pending.push_back((state, action.index() as u8, learned_reward));
-        emit(c, ep, result.done, out);
+        emit(c, ep, result.done, result.done && !c.bootstraps(&result.info), out);
         result.done.then_some(result.info)
     }
 
@@ -348,8 +348,9 @@ impl Collect<'_> {
     }
 }
 
-/// Moves finished n-step windows into `out` (all of them at the episode's end).
-fn emit(c: &DqnConfig, ep: &mut Episode, done: bool, out: &mut Vec<OwnedTransition>) {
+/// Moves finished n-step windows into `out` (all of them at the episode's end); after a
+/// `terminal` step nothing is bootstrapped.
+fn emit(c: &DqnConfig, ep: &mut Episode, done: bool, terminal: bool, out: &mut Vec<OwnedTransition>) {
     while ep.pending.len() >= c.n_step || (done && !ep.pending.is_empty()) {
         let (mut reward, mut discount) = (0.0f32, 1.0f32);
         for (_, _, r) in &ep.pending {
@@ -358,7 +359,7 @@ fn emit(c: &DqnConfig, ep: &mut Episode, done: bool, out: &mut Vec<OwnedTransiti
         }
         let (mut state, mut action, _) = ep.pending.pop_front().unwrap_or_default();
         let mut next_state = ep.stack.input().to_vec();
-        let discount = if done { 0.0 } else { discount };
+        let discount = if terminal { 0.0 } else { discount };
         // A symmetric network learns each state as it will be fed it (its own p decides).
         if c.symmetry.canonicalise(&mut state) {
             action = mirrored_action(action);
@@ -855,6 +856,36 @@ fn segment_names(segments: &[Segment]) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The transitions of one 4-step episode cut off by the step limit, random actions.
+    fn cut_off_episode(c: &DqnConfig) -> Vec<OwnedTransition> {
+        let mut scenario = Scenario::default();
+        scenario.task.max_steps = 4;
+        let terminal_reward = scenario.reward.terminal_reward;
+        let mut slot = Slot { env: Env::new(scenario).unwrap(), next_index: 0, episode: None };
+        let collect = Collect { config: c, segments: &[Segment::D3], terminal_reward, network: None };
+        let out = collect.run_slot(&mut slot, 4);
+        assert_eq!(out.finished.first().map(|(_, info)| info.end), Some(Some(crate::env::EndReason::StepLimit)));
+        out.transitions
+    }
+
+    #[test]
+    fn the_step_limit_is_a_failure_or_a_time_limit_as_configured() {
+        let paper = DqnConfig { episodes: 1, ..DqnConfig::default() };
+        let time_limit = DqnConfig { bootstrap_step_limit: true, ..paper.clone() };
+        let (failed, truncated) = (cut_off_episode(&paper), cut_off_episode(&time_limit));
+        assert_eq!((failed.len(), truncated.len()), (4, 4));
+        // The first window ends before the limit: the same either way.
+        assert_eq!((failed[0].reward, failed[0].discount), (truncated[0].reward, truncated[0].discount));
+        // The windows flushed at the end: 3, 2 and 1 steps long.
+        for (k, (f, t)) in failed[1..].iter().zip(&truncated[1..]).enumerate() {
+            let steps = 3 - k as i32;
+            assert_eq!(f.discount, 0.0, "a failure stops the target");
+            assert!((t.discount - paper.gamma.powi(steps)).abs() < 1e-6, "a time limit bootstraps: {}", t.discount);
+            let penalty = Scenario::default().reward.terminal_reward * paper.reward_scale * paper.gamma.powi(steps - 1);
+            assert!((t.reward - f.reward - penalty).abs() < 1e-4, "the time limit learns no -R_T: {} vs {}", t.reward, f.reward);
+        }
+    }
 
     #[test]
     fn the_nominal_share_of_episodes_is_drawn_by_seed() {
