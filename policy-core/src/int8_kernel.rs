@@ -9,6 +9,9 @@
 //! to share each activation load. Integer sums are exact, so both kernels give identical bits
 //! (the self-test checks that on the target).
 //!
+//! The Cortex-M0 kernel (ARMv6-M: no SIMD, no DSP, loads with register offsets only) computes
+//! four rows per pass in assembly from activations widened once to i32.
+//!
 //! `matvec_widened` takes the same weights widened to i16 (`Network::attach_widened`): then
 //! SMLAD multiplies them as stored, no SXTB16 and no reordering, for twice the weights' memory.
 
@@ -38,28 +41,6 @@ pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
     acc.iter().sum::<i32>() + tail
 }
 
-/// The layer product for a core without SIMD or DSP instructions (Cortex-M0): one accumulator
-/// in a register and four MACs per step, so each MAC is a signed byte load, a halfword load, a
-/// MULS and an ADDS, and the loop's bookkeeping is shared by four. (Sixteen lane sums, as
-/// `dot_i8` keeps for SIMD units, do not fit the M0's eight low registers and spill.)
-pub fn matvec_scalar(weights: &[u8], x: &[i16], acc: &mut [i32]) {
-    let d_in = x.len();
-    for (j, a) in acc.iter_mut().enumerate() {
-        *a = dot_i8_scalar(&weights[j * d_in..(j + 1) * d_in], x);
-    }
-}
-
-fn dot_i8_scalar(row: &[u8], x: &[i16]) -> i32 {
-    let (row4, row_rest) = row.as_chunks::<4>();
-    let (x4, x_rest) = x.as_chunks::<4>();
-    let mut sum = 0i32;
-    for (w, x) in row4.iter().zip(x4) {
-        let products = [0, 1, 2, 3].map(|k| (w[k] as i8 as i32) * x[k] as i32);
-        sum = sum.wrapping_add(products[0]).wrapping_add(products[1]).wrapping_add(products[2]).wrapping_add(products[3]);
-    }
-    row_rest.iter().zip(x_rest).fold(sum, |sum, (&w, &x)| sum.wrapping_add(w as i8 as i32 * x as i32))
-}
-
 /// The layer product with the fastest kernel this target has. `weights` holds `acc.len()` rows
 /// of `x.len()` i8 values (as bytes), output-major.
 pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
@@ -68,7 +49,7 @@ pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     #[cfg(target_arch = "x86_64")]
     x86::matvec(weights, x, acc);
     #[cfg(all(target_arch = "arm", not(target_feature = "dsp")))]
-    matvec_scalar(weights, x, acc);
+    m0::matvec(weights, x, acc);
     #[cfg(not(any(target_arch = "arm", target_arch = "x86_64")))]
     matvec_portable(weights, x, acc);
 }
@@ -89,6 +70,115 @@ pub fn matvec_widened_portable(weights: &[u8], x: &[i16], acc: &mut [i32]) {
     assert!(weights.len() == 2 * d_in * acc.len(), "matvec_widened: weights are not acc.len() rows of x.len() i16");
     for (a, row) in acc.iter_mut().zip(weights.chunks_exact(2 * d_in.max(1))) {
         *a = row.chunks_exact(2).zip(x).map(|(w, &x)| i16::from_le_bytes([w[0], w[1]]) as i32 * x as i32).fold(0, i32::wrapping_add);
+    }
+}
+
+/// The Cortex-M0 (ARMv6-M) kernel. A signed byte load takes a register offset only, so one index
+/// register walks four rows at once; the activations are widened to i32 first, so each is one
+/// word load with an immediate offset, shared by the four rows; the sums live in high registers,
+/// whose ADD leaves the flags alone. 58 instructions per 4 inputs of 4 rows: 3.6 per
+/// multiply-accumulate (the self-test checks it against the portable kernel on the target).
+#[cfg(all(target_arch = "arm", not(target_feature = "dsp")))]
+pub mod m0 {
+    use core::mem::MaybeUninit;
+
+    use crate::weights::MAX_WIDTH;
+
+    /// Inputs per loop iteration.
+    const STEP: usize = 4;
+    const ROWS_PER_PASS: usize = 4;
+
+    /// Passes of four rows; a last pass of fewer repeats its last row. Panics if the slices do
+    /// not have the documented shapes.
+    pub fn matvec(weights: &[u8], x: &[i16], acc: &mut [i32]) {
+        let (d_in, d_out) = (x.len(), acc.len());
+        assert!(d_in <= MAX_WIDTH && weights.len() == d_in * d_out, "matvec: weights are not acc.len() rows of x.len()");
+        // Only the first d_in are written and read: zeroing all of them would cost a thousand
+        // instructions per layer.
+        let mut wide = [MaybeUninit::<i32>::uninit(); MAX_WIDTH];
+        for (w, &v) in wide.iter_mut().zip(x) {
+            w.write(v as i32);
+        }
+        let body = d_in / STEP * STEP;
+        let row = |j: usize| &weights[j * d_in..(j + 1) * d_in];
+        let tail = |row: &[u8]| row[body..].iter().zip(&x[body..]).fold(0i32, |sum, (&w, &x)| sum.wrapping_add(w as i8 as i32 * x as i32));
+        for (pass, out) in acc.chunks_mut(ROWS_PER_PASS).enumerate() {
+            let rows: [&[u8]; ROWS_PER_PASS] = core::array::from_fn(|r| row(pass * ROWS_PER_PASS + r.min(out.len() - 1)));
+            // SAFETY: every row holds `d_in >= body` bytes, and the first `d_in` words of `wide`
+            // are written.
+            let sums = if body > 0 { unsafe { rows4(rows.map(|r| r.as_ptr()), wide.as_ptr().cast(), body) } } else { [0; ROWS_PER_PASS] };
+            for ((a, sum), row) in out.iter_mut().zip(sums).zip(rows) {
+                *a = sum.wrapping_add(tail(row));
+            }
+        }
+    }
+
+    /// Four rows times `x`, `body` (a positive multiple of 4) inputs. The index runs from `-body`
+    /// up to 0 against pointers to the rows' ends, so its last increment sets the loop's flags.
+    /// r6 and r7 (which asm operands may not name) are saved on the stack.
+    unsafe fn rows4(rows: [*const u8; ROWS_PER_PASS], x: *const i32, body: usize) -> [i32; ROWS_PER_PASS] {
+        // High registers are clobbers only in Thumb-1 asm: the sums leave through r0-r3.
+        let (a0, a1, a2, a3): (i32, i32, i32, i32);
+        // One input of the four rows: x in r6, weights in r7, index r5.
+        macro_rules! input {
+            ($offset:literal) => {
+                concat!(
+                    "ldr r6, [r4, #", $offset, "]\n",
+                    "ldrsb r7, [r0, r5]\n",
+                    "muls r7, r6, r7\n",
+                    "add r8, r7\n",
+                    "ldrsb r7, [r1, r5]\n",
+                    "muls r7, r6, r7\n",
+                    "add r9, r7\n",
+                    "ldrsb r7, [r2, r5]\n",
+                    "muls r7, r6, r7\n",
+                    "add r10, r7\n",
+                    "ldrsb r7, [r3, r5]\n",
+                    "muls r7, r6, r7\n",
+                    "add r11, r7\n",
+                )
+            };
+        }
+        // SAFETY: the caller guarantees `body` bytes of each row and `body` words of `x`; r6 and
+        // r7 are restored before the block ends.
+        unsafe {
+            core::arch::asm!(
+                "push {{r6, r7}}",
+                "movs r7, #0",
+                "mov r8, r7",
+                "mov r9, r7",
+                "mov r10, r7",
+                "mov r11, r7",
+                "2:",
+                input!("0"),
+                "adds r5, r5, #1",
+                input!("4"),
+                "adds r5, r5, #1",
+                input!("8"),
+                "adds r5, r5, #1",
+                input!("12"),
+                "adds r4, r4, #16",
+                "adds r5, r5, #1",
+                "bne 2b",
+                "mov r0, r8",
+                "mov r1, r9",
+                "mov r2, r10",
+                "mov r3, r11",
+                "pop {{r6, r7}}",
+                inout("r0") rows[0].add(body) => a0,
+                inout("r1") rows[1].add(body) => a1,
+                inout("r2") rows[2].add(body) => a2,
+                inout("r3") rows[3].add(body) => a3,
+                inout("r4") x => _,
+                inout("r5") (body as isize).wrapping_neg() => _,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                out("r11") _,
+                options(readonly),
+            );
+        }
+        [a0, a1, a2, a3]
     }
 }
 
@@ -568,7 +658,7 @@ mod tests {
     /// Every kernel this machine runs.
     fn kernels() -> std::vec::Vec<(&'static str, Kernel)> {
         #[allow(unused_mut)]
-        let mut kernels: std::vec::Vec<(&'static str, Kernel)> = std::vec![("portable", matvec_portable), ("scalar", matvec_scalar), ("matvec", matvec)];
+        let mut kernels: std::vec::Vec<(&'static str, Kernel)> = std::vec![("portable", matvec_portable), ("matvec", matvec)];
         #[cfg(target_arch = "x86_64")]
         {
             // SAFETY: each kernel only where its instructions were detected.

@@ -397,9 +397,11 @@ impl<'a> Network<'a> {
     /// The inputs normalised in order, seen in the mirror if `mirrored`: a sign per field cycled
     /// over the stack, so no branch or division per input (Cortex-M0 has no divide instruction).
     fn normalised<'i>(&'i self, input: &'i [f32], mirrored: bool) -> impl Iterator<Item = f32> + 'i {
-        input.iter().zip(input_signs(mirrored).iter().cycle()).enumerate().map(move |(i, (raw, sign))| {
+        input.iter().zip(input_signs(mirrored).iter().cycle()).enumerate().map(move |(i, (&raw, sign))| {
             let (offset, scale) = self.normalisation(i);
-            (raw * sign - offset) * scale
+            // The sign is +-1: negating is the product, bit for bit, without a soft-float multiply.
+            let seen = if sign.is_sign_negative() { -raw } else { raw };
+            (seen - offset) * scale
         })
     }
 
@@ -492,18 +494,36 @@ fn dot_i16(row: &[u8], x: &[i16]) -> i64 {
     if let Some(sum) = crate::int8_kernel::dsp::dot_i16(row, x) {
         return sum;
     }
-    row.chunks_exact(2).zip(x).map(|(w, &x)| i16::from_le_bytes([w[0], w[1]]) as i64 * x as i64).sum()
+    // An i16 x i16 product fits i32: only the sum needs 64 bits (a 64-bit multiply is a library
+    // call on the Cortex-M0).
+    row.chunks_exact(2).zip(x).map(|(w, &x)| (i16::from_le_bytes([w[0], w[1]]) as i32 * x as i32) as i64).sum()
 }
 
 /// Largest activation code, and the symmetric input range -ACTIVATION_MAX..=ACTIVATION_MAX.
 pub const ACTIVATION_MAX: i16 = i16::MAX;
 
-/// Round to nearest and saturate to the symmetric 16-bit range.
+/// Round half away from zero (libm's `roundf`) and saturate to the symmetric 16-bit range; NaN
+/// is 0. On the float's bits, in integer steps: a soft-float add and conversion cost the
+/// Cortex-M0 about a hundred instructions per input.
 fn quantise_input(scaled: f32) -> i16 {
-    // libm's `roundf`: adding the largest f32 below 0.5 (with the value's sign) and truncating
-    // rounds half away from zero for every f32; the cast truncates, saturates and maps NaN to 0.
-    const BELOW_HALF: f32 = 0.5 - f32::EPSILON / 4.0;
-    ((scaled + BELOW_HALF.copysign(scaled)) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16
+    const MANTISSA_BITS: u32 = 23;
+    const EXPONENT_BIAS: i32 = 127;
+    let bits = scaled.to_bits();
+    let exponent = ((bits >> MANTISSA_BITS) & 0xFF) as i32 - EXPONENT_BIAS;
+    let significand = (bits & ((1 << MANTISSA_BITS) - 1)) | (1 << MANTISSA_BITS);
+    let magnitude = match exponent {
+        // |v| < 0.5, zero and subnormals.
+        ..-1 => 0,
+        // |v| = significand x 2^(exponent - 23) < 2^15: halve after shifting all but one
+        // fraction bit out, rounding that bit up.
+        -1..15 => ((significand >> (MANTISSA_BITS as i32 - 1 - exponent)) + 1) >> 1,
+        // NaN.
+        128 if significand != 1 << MANTISSA_BITS => 0,
+        // |v| >= 2^15 and infinities.
+        _ => ACTIVATION_MAX as u32,
+    }
+    .min(ACTIVATION_MAX as u32) as i16;
+    if bits >> 31 != 0 { -magnitude } else { magnitude }
 }
 
 /// `requantise(acc, multiplier, shift).clamp(0, ACTIVATION_MAX)`: the hidden layers' ReLU output.
@@ -512,7 +532,7 @@ fn quantise_input(scaled: f32) -> i16 {
 /// p >> 32 is the high word of the product and fits i32 (|p| <= 2^62).
 fn requantise_relu(acc: i32, multiplier: i32, shift: u8) -> i16 {
     let rounded = if shift >= 33 {
-        let high = ((acc as i64 * multiplier as i64) >> 32) as i32;
+        let high = mul_high(acc, multiplier);
         ((high >> (shift - 33)) + 1) >> 1
     } else {
         requantise(acc, multiplier, shift)
@@ -526,6 +546,26 @@ pub fn requantise(acc: i32, multiplier: i32, shift: u8) -> i32 {
     let product = acc as i64 * multiplier as i64;
     let rounded = (product + (1i64 << (shift - 1))) >> shift;
     rounded.clamp(i32::MIN as i64, i32::MAX as i64) as i32
+}
+
+/// `((a as i64 * b as i64) >> 32) as i32`: one SMULL on ARMv7-M, but Thumb-1 cores (Cortex-M0)
+/// have no 32 x 32 -> 64 multiply, and the library's 64 x 64 one costs about 70 instructions.
+fn mul_high(a: i32, b: i32) -> i32 {
+    #[cfg(all(target_arch = "arm", not(target_feature = "thumb2")))]
+    return mul_high_16x16(a, b);
+    #[cfg(not(all(target_arch = "arm", not(target_feature = "thumb2"))))]
+    return ((a as i64 * b as i64) >> 32) as i32;
+}
+
+/// `mul_high` exactly, from four 16 x 16-bit products.
+#[cfg(any(test, all(target_arch = "arm", not(target_feature = "thumb2"))))]
+fn mul_high_16x16(a: i32, b: i32) -> i32 {
+    let (a_high, a_low, b_high, b_low) = (a >> 16, a & 0xFFFF, b >> 16, b & 0xFFFF);
+    // a_low * b_low < 2^32 needs u32; each middle product fits i32 (32768 x 65535 < 2^31), their
+    // sum needs 33 bits.
+    let low = (a_low as u32 * b_low as u32) as i64;
+    let middle = (a_high * b_low) as i64 + (a_low * b_high) as i64;
+    ((a_high * b_high) as i64 + (((middle << 16) + low) >> 32)) as i32
 }
 
 fn argmax<T: PartialOrd + Copy>(values: &[T; N_ACTIONS]) -> Action {
@@ -561,6 +601,16 @@ mod tests {
         core::iter::repeat_with(move || rng.next_u64())
     }
 
+
+    #[test]
+    fn mul_high_16x16_is_the_high_word_of_the_64_bit_product() {
+        let edges = [i32::MIN, i32::MIN + 1, -65536, -65535, -1, 0, 1, 65535, 65536, i32::MAX - 1, i32::MAX];
+        let pairs = edges.iter().flat_map(|&a| edges.iter().map(move |&b| (a, b)));
+        let random = values(5).take(400_000).map(|v| (v as i32, (v >> 32) as i32));
+        for (a, b) in pairs.chain(random) {
+            assert_eq!(mul_high_16x16(a, b), ((a as i64 * b as i64) >> 32) as i32, "{a} * {b}");
+        }
+    }
 
     #[test]
     fn requantise_relu_equals_requantise_then_clamp() {

@@ -33,6 +33,8 @@ fn main() -> ! {
     let mut counter = InstructionCounter::calibrate(board.timer);
     #[cfg(target_feature = "dsp")]
     check_dsp_kernel();
+    #[cfg(not(target_feature = "dsp"))]
+    check_m0_kernel();
     #[cfg(target_feature = "fpregs")]
     check_fpu_kernel();
     // The stack figure is for the policy, not for the checks above.
@@ -112,13 +114,7 @@ fn check_dsp_kernel() {
     /// Word-aligned like the network's buffers, so the LDM paths run rather than the fallbacks.
     #[repr(align(4))]
     struct Aligned<T>(T);
-    let mut seed = 0x2545_F491u32;
-    let mut next = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 17;
-        seed ^= seed << 5;
-        seed
-    };
+    let mut next = xorshift(0x2545_F491);
     let mut weights = Aligned([0u8; 130 * 16]);
     let mut widened = Aligned([0u8; 2 * 130 * 16]);
     let mut x = Aligned([0i16; 256]);
@@ -127,14 +123,10 @@ fn check_dsp_kernel() {
         for _ in 0..4 {
             let (weights, widened, x) = (&mut weights.0[..d_in * d_out], &mut widened.0[..2 * d_in * d_out], &mut x.0[..d_in]);
             for (w, wide) in weights.iter_mut().zip(widened.chunks_exact_mut(2)) {
-                let v = next();
-                *w = [0x80, 0x7F, 0x81, v as u8][(v >> 8) as usize % 4];
+                *w = extreme_weight(next());
                 wide.copy_from_slice(&(*w as i8 as i16).to_le_bytes());
             }
-            for a in x.iter_mut() {
-                let v = next();
-                *a = [-32767, 32767, 0, ((v % 65535) as i32 - 32767) as i16][(v >> 20) as usize % 4];
-            }
+            x.iter_mut().for_each(|a| *a = extreme_activation(next()));
             let (mut fast, mut wide, mut portable) = ([0i32; 16], [0i32; 16], [0i32; 16]);
             dsp::matvec(weights, x, &mut fast[..d_out]);
             dsp::matvec_widened(widened, x, &mut wide[..d_out]);
@@ -157,6 +149,56 @@ fn check_dsp_kernel() {
     }
 }
 
+/// A 32-bit xorshift generator: the checks' test data, the same on every run.
+fn xorshift(mut seed: u32) -> impl FnMut() -> u32 {
+    move || {
+        seed ^= seed << 13;
+        seed ^= seed >> 17;
+        seed ^= seed << 5;
+        seed
+    }
+}
+
+/// An i8 weight (as its byte) from a random word: -128, 127, -127 or any.
+fn extreme_weight(v: u32) -> u8 {
+    [0x80, 0x7F, 0x81, v as u8][(v >> 8) as usize % 4]
+}
+
+/// An activation from a random word: -32767, 32767, 0 or any in between.
+fn extreme_activation(v: u32) -> i16 {
+    [-32767, 32767, 0, ((v % 65535) as i32 - 32767) as i16][(v >> 20) as usize % 4]
+}
+
+/// The Cortex-M0 kernel against the portable one on shapes that exercise every path (pairs of
+/// rows, an odd last row, inputs beyond the 4-input loop, no loop at all, unaligned rows) and on
+/// extreme values.
+#[cfg(not(target_feature = "dsp"))]
+#[inline(never)] // as for check_dsp_kernel
+fn check_m0_kernel() {
+    use policy_core::int8_kernel::{m0, matvec_portable};
+    const SHAPES: [(usize, usize); 8] = [(130, 16), (128, 9), (256, 4), (16, 3), (17, 5), (6, 3), (3, 2), (1, 1)];
+    let mut next = xorshift(0x2545_F491);
+    let mut weights = [0u8; 130 * 16 + 1];
+    let mut x = [0i16; 256];
+    let (mut cases, mut differences) = (0u32, 0u32);
+    for (d_in, d_out) in SHAPES {
+        for offset in 0..2 {
+            let (weights, x) = (&mut weights[offset..offset + d_in * d_out], &mut x[..d_in]);
+            weights.iter_mut().for_each(|w| *w = extreme_weight(next()));
+            x.iter_mut().for_each(|a| *a = extreme_activation(next()));
+            let (mut fast, mut portable) = ([0i32; 16], [0i32; 16]);
+            m0::matvec(weights, x, &mut fast[..d_out]);
+            matvec_portable(weights, x, &mut portable[..d_out]);
+            cases += 1;
+            differences += (fast != portable) as u32;
+        }
+    }
+    hprintln!("M0 kernel vs portable kernel: {} cases, {} differ", cases, differences);
+    if differences > 0 {
+        fail(&"the M0 kernel differs from the portable kernel");
+    }
+}
+
 /// The VLDM/VMLA kernel against the portable one: aligned and unaligned rows, lengths with and
 /// without a tail, values from subnormal to large.
 #[cfg(target_feature = "fpregs")]
@@ -164,13 +206,7 @@ fn check_dsp_kernel() {
 fn check_fpu_kernel() {
     use policy_core::f32_kernel::{dot_portable, fpu};
     const LENGTHS: [usize; 7] = [130, 128, 16, 17, 33, 5, 0];
-    let mut seed = 0x9E37_79B9u32;
-    let mut next = move || {
-        seed ^= seed << 13;
-        seed ^= seed >> 17;
-        seed ^= seed << 5;
-        seed
-    };
+    let mut next = xorshift(0x9E37_79B9);
     let mut value = move || {
         let v = next();
         let magnitude = [1e-40f32, 1e-3, 1.0, 3e4][(v >> 30) as usize];
