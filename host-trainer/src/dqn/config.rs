@@ -41,6 +41,10 @@ pub struct DqnConfig {
     /// Hidden layer widths (the paper: 4 x 128, ReLU).
     pub hidden_layers: Vec<usize>,
     pub learning_rate: f64,
+    /// The learning rate ramps linearly from 0 to `learning_rate` over this many updates (0: none),
+    /// so Adam's first steps, about `learning_rate` on every weight whatever its gradient, do not
+    /// throw a network started from `init_policy` off what it knew.
+    pub learning_rate_warmup_updates: u64,
     pub gamma: f32,
     /// Exploration probability, decayed linearly from start to end over `epsilon_decay_episodes`
     /// (0: constant `epsilon_start`, the paper's 0.1).
@@ -123,6 +127,7 @@ impl Default for DqnConfig {
             episodes: 6000,
             hidden_layers: vec![128; 4],
             learning_rate: 0.001,
+            learning_rate_warmup_updates: 0,
             gamma: 0.98,
             epsilon_start: 0.3,
             epsilon_end: 0.05,
@@ -217,6 +222,15 @@ impl DqnConfig {
     /// from the last state instead of stopping there.
     pub fn bootstraps(&self, info: &Info) -> bool {
         self.bootstrap_step_limit && info.end == Some(EndReason::StepLimit)
+    }
+}
+
+/// The learning rate of update number `update` (0 first): `learning_rate` ramped linearly over
+/// the first `warmup_updates` updates (0: no ramp).
+pub fn learning_rate_at(learning_rate: f64, warmup_updates: u64, update: u64) -> f64 {
+    match warmup_updates {
+        0 => learning_rate,
+        warmup => learning_rate * ((update + 1) as f64 / warmup as f64).min(1.0),
     }
 }
 
@@ -327,6 +341,12 @@ mod tests {
         assert_eq!((c.epsilon(0), c.epsilon(10_000)), (0.1, 0.1));
         assert_eq!(c.hidden_layers, vec![128; 4]);
         assert_eq!(c.loss, LossKind::Mse);
+    }
+
+    #[test]
+    fn the_learning_rate_ramps_over_the_warm_up_then_holds() {
+        assert_eq!([0, 49, 99, 100, 10_000].map(|u| learning_rate_at(0.001, 100, u)), [0.00001, 0.0005, 0.001, 0.001, 0.001]);
+        assert_eq!(learning_rate_at(0.001, 0, 0), 0.001, "no warm-up");
     }
 
     #[test]
