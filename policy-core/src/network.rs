@@ -399,8 +399,9 @@ impl<'a> Network<'a> {
     fn normalised<'i>(&'i self, input: &'i [f32], mirrored: bool) -> impl Iterator<Item = f32> + 'i {
         input.iter().zip(input_signs(mirrored).iter().cycle()).enumerate().map(move |(i, (&raw, sign))| {
             let (offset, scale) = self.normalisation(i);
-            // The sign is +-1: negating is the product, bit for bit, without a soft-float multiply.
-            let seen = if sign.is_sign_negative() { -raw } else { raw };
+            // The sign is +-1: flipping the sign bit is the product, bit for bit, without a
+            // soft-float multiply on the Cortex-M0 and without a branch anywhere.
+            let seen = f32::from_bits(raw.to_bits() ^ (sign.to_bits() & SIGN_BIT));
             (seen - offset) * scale
         })
     }
@@ -499,13 +500,33 @@ fn dot_i16(row: &[u8], x: &[i16]) -> i64 {
     row.chunks_exact(2).zip(x).map(|(w, &x)| (i16::from_le_bytes([w[0], w[1]]) as i32 * x as i32) as i64).sum()
 }
 
+/// The sign bit of an f32.
+const SIGN_BIT: u32 = 1 << 31;
+
+/// A Thumb-1 core (Cortex-M0, M0+): no FPU and no 32 x 32 -> 64-bit multiply, so input rounding
+/// and requantisation take integer routes there (each checked against the other route by tests).
+const THUMB1: bool = cfg!(all(target_arch = "arm", not(target_feature = "thumb2")));
+
 /// Largest activation code, and the symmetric input range -ACTIVATION_MAX..=ACTIVATION_MAX.
 pub const ACTIVATION_MAX: i16 = i16::MAX;
 
 /// Round half away from zero (libm's `roundf`) and saturate to the symmetric 16-bit range; NaN
-/// is 0. On the float's bits, in integer steps: a soft-float add and conversion cost the
-/// Cortex-M0 about a hundred instructions per input.
+/// is 0. With an FPU an add and a conversion (they vectorise on the host); Thumb-1 cores have
+/// none, and there the soft-float add and conversion cost about a hundred instructions per input.
 fn quantise_input(scaled: f32) -> i16 {
+    if THUMB1 { quantise_input_on_bits(scaled) } else { quantise_input_with_fpu(scaled) }
+}
+
+/// `quantise_input` in float: adding the largest f32 below 0.5 (with the value's sign) and
+/// truncating rounds half away from zero for every f32; the cast truncates, saturates and maps
+/// NaN to 0.
+fn quantise_input_with_fpu(scaled: f32) -> i16 {
+    const BELOW_HALF: f32 = 0.5 - f32::EPSILON / 4.0;
+    ((scaled + BELOW_HALF.copysign(scaled)) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16
+}
+
+/// `quantise_input` on the float's bits, in integer steps.
+fn quantise_input_on_bits(scaled: f32) -> i16 {
     const MANTISSA_BITS: u32 = 23;
     const EXPONENT_BIAS: i32 = 127;
     let bits = scaled.to_bits();
@@ -523,7 +544,7 @@ fn quantise_input(scaled: f32) -> i16 {
         _ => ACTIVATION_MAX as u32,
     }
     .min(ACTIVATION_MAX as u32) as i16;
-    if bits >> 31 != 0 { -magnitude } else { magnitude }
+    if bits & SIGN_BIT != 0 { -magnitude } else { magnitude }
 }
 
 /// `requantise(acc, multiplier, shift).clamp(0, ACTIVATION_MAX)`: the hidden layers' ReLU output.
@@ -551,14 +572,10 @@ pub fn requantise(acc: i32, multiplier: i32, shift: u8) -> i32 {
 /// `((a as i64 * b as i64) >> 32) as i32`: one SMULL on ARMv7-M, but Thumb-1 cores (Cortex-M0)
 /// have no 32 x 32 -> 64 multiply, and the library's 64 x 64 one costs about 70 instructions.
 fn mul_high(a: i32, b: i32) -> i32 {
-    #[cfg(all(target_arch = "arm", not(target_feature = "thumb2")))]
-    return mul_high_16x16(a, b);
-    #[cfg(not(all(target_arch = "arm", not(target_feature = "thumb2"))))]
-    return ((a as i64 * b as i64) >> 32) as i32;
+    if THUMB1 { mul_high_16x16(a, b) } else { ((a as i64 * b as i64) >> 32) as i32 }
 }
 
 /// `mul_high` exactly, from four 16 x 16-bit products.
-#[cfg(any(test, all(target_arch = "arm", not(target_feature = "thumb2"))))]
 fn mul_high_16x16(a: i32, b: i32) -> i32 {
     let (a_high, a_low, b_high, b_low) = (a >> 16, a & 0xFFFF, b >> 16, b & 0xFFFF);
     // a_low * b_low < 2^32 needs u32; each middle product fits i32 (32768 x 65535 < 2^31), their
@@ -626,7 +643,7 @@ mod tests {
     }
 
     #[test]
-    fn quantise_input_rounds_half_away_from_zero_like_roundf() {
+    fn both_input_roundings_round_half_away_from_zero_like_roundf() {
         let reference = |v: f32| (libm::roundf(v) as i32).clamp(-(ACTIVATION_MAX as i32), ACTIVATION_MAX as i32) as i16;
         let special = [0.5, -0.5, 1.5, -1.5, 2.5, 0.49999997, -0.49999997, 32766.5, -32766.5, 32767.5, 8388607.5, 1e30, -1e30];
         let special = special.into_iter().chain([f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MIN_POSITIVE, -0.0]);
@@ -636,7 +653,8 @@ mod tests {
         // Every half-integer of the range and its two neighbours, where rounding decides.
         let halves = (-33_000..33_000).map(|k| k as f32 + 0.5).flat_map(|h| [h.next_down(), h, h.next_up()]);
         for v in special.chain(random).chain(near).chain(halves) {
-            assert_eq!(quantise_input(v), reference(v), "{v:e} ({:#x})", v.to_bits());
+            assert_eq!(quantise_input_with_fpu(v), reference(v), "{v:e} ({:#x})", v.to_bits());
+            assert_eq!(quantise_input_on_bits(v), reference(v), "{v:e} ({:#x})", v.to_bits());
         }
     }
 
