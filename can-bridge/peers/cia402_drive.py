@@ -13,13 +13,14 @@ stdout; ends on SIGTERM/SIGINT or after --seconds.
 import argparse
 import json
 import os
-import signal
 import sys
 import threading
 import time
 
 import can
 import canopen
+
+import peer_signals
 
 EDS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "cia402_drive.eds")
 
@@ -221,16 +222,7 @@ def main():
         with out_lock:
             print(json.dumps(fields), flush=True)
 
-    # The handlers only set flags. A handler runs in the main thread between two bytecodes; one
-    # that took a lock (threading.Event.set does) could interrupt the main thread holding that
-    # very lock in Event.wait, and the peer would never exit (seen once in CI).
-    signalled = {"stop": False, "fault": False}
-
-    def on_signal(signum, _frame):
-        signalled["fault" if signum == signal.SIGUSR1 else "stop"] = True
-
-    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1):
-        signal.signal(signum, on_signal)
+    signalled = peer_signals.install_flags()
     network = canopen.Network()
     network.connect(interface="socketcan", channel=args.iface)
     drives = [Drive(network, node_id, emit, args.iface) for node_id in args.nodes]

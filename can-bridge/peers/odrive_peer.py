@@ -11,13 +11,14 @@ or --seconds.
 """
 import argparse
 import json
-import signal
 import struct
 import sys
 import threading
 import time
 
 import can
+
+import peer_signals
 
 HEARTBEAT, ESTOP, SET_AXIS_STATE, ENCODER_ESTIMATES = 0x01, 0x02, 0x07, 0x09
 SET_CONTROLLER_MODE, SET_INPUT_VEL, CLEAR_ERRORS = 0x0B, 0x0D, 0x18
@@ -40,15 +41,7 @@ def main():
         fields["t"] = round(time.monotonic() - started, 6)
         print(json.dumps(fields), flush=True)
 
-    # The handlers only set flags: one that took a lock (threading.Event.set does) could
-    # interrupt the main thread while it holds that lock, and the peer would never exit.
-    signalled = {"stop": False, "fault": False}
-
-    def on_signal(signum, _frame):
-        signalled["fault" if signum == signal.SIGUSR1 else "stop"] = True
-
-    for signum in (signal.SIGTERM, signal.SIGINT, signal.SIGUSR1):
-        signal.signal(signum, on_signal)
+    signalled = peer_signals.install_flags()
     bus = can.Bus(interface="socketcan", channel=args.iface)
     # Watchdog times are the kernel's receive times (epoch seconds) of the frames that fed it.
     now = time.time()
