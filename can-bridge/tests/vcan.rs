@@ -404,8 +404,11 @@ fn watchdog_stops_the_tracks_on_the_bus_after_the_timeout() {
     let stop = commands.iter().find(|c| c.3 == CommandMode::WatchdogStop).expect("no watchdog stop frame");
     let stop_ms = (stop.0 - fresh.0) * 1000.0;
     let timeout_ms = config.watchdog_timeout_ms as f64;
-    // Late by at most a command period plus scheduling slack (an emulated VM is slow).
-    assert!(stop_ms >= timeout_ms - 1.0 && stop_ms <= timeout_ms + config.command_period_ms as f64 + 100.0, "stop after {stop_ms} ms");
+    // The watchdog counts from the command's arrival; the bus sees the first run frame a little
+    // after that (seen 4 ms late once in the emulated VM), so the stop may seem early by up to a
+    // command period, and late by a period plus scheduling slack.
+    let period_ms = config.command_period_ms as f64;
+    assert!(stop_ms >= timeout_ms - period_ms && stop_ms <= timeout_ms + period_ms + 100.0, "stop after {stop_ms} ms");
     let after: Vec<_> = commands.iter().filter(|c| c.0 >= stop.0).collect();
     assert!(after.iter().all(|c| c.1 == 0.0 && c.2 == 0.0 && c.3 != CommandMode::Run));
     reports::update("can-bridge", "watchdog", json!({"timeout_ms": timeout_ms, "stop_after_ms_on_bus": stop_ms, "frames_checked": commands.len()})).unwrap();
