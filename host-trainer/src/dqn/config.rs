@@ -84,6 +84,11 @@ pub struct DqnConfig {
     /// that reaches the goal by going around it learns -R_T instead of +R_T. The paper's reward
     /// does not tell the two apart; its setting (dense obstacles) assumes the robot climbs.
     pub require_went_over: bool,
+    /// With `require_went_over`, reaching the goal round the sphere learns 0 instead of -R_T: it
+    /// ranks between going over (+R_T) and failing (-R_T at the step limit). Without it, a policy
+    /// that has not gone over learns to stop short of the goal line and wait, since the step
+    /// limit's -R_T comes later and is discounted more.
+    pub went_around_neutral: bool,
     /// An episode cut off by the step limit is a time limit, not a failure the state shows (the
     /// state has no clock): it learns without the -R_T the paper pays then and bootstraps from
     /// its last state, as a truncated Gymnasium episode does (Pardo et al. 2018, "Time Limits in
@@ -148,6 +153,7 @@ impl Default for DqnConfig {
             randomize_ramp_episodes: 1500,
             nominal_episode_fraction: 0.0,
             require_went_over: true,
+            went_around_neutral: false,
             bootstrap_step_limit: false,
             mirror_augment: false,
             symmetry: Symmetry::Mirror,
@@ -183,6 +189,7 @@ impl DqnConfig {
             steps_per_env_per_round: 1,
             randomize_ramp_episodes: 0,
             require_went_over: false,
+            went_around_neutral: false,
             bootstrap_step_limit: false,
             symmetry: Symmetry::None,
             select_every_episodes: 0,
@@ -208,12 +215,13 @@ pub enum ConfigError {
 
 impl DqnConfig {
     /// The reward the learner stores for one step, shaped by this config: with
-    /// `require_went_over`, reaching the goal round the sphere pays the terminal penalty instead
-    /// of the reward (the paper's reward pays both alike); with `bootstrap_step_limit` the step
-    /// limit pays none; then times `reward_scale`.
+    /// `require_went_over`, reaching the goal round the sphere pays the terminal penalty (with
+    /// `went_around_neutral`, nothing) instead of the reward (the paper's reward pays both alike);
+    /// with `bootstrap_step_limit` the step limit pays none; then times `reward_scale`.
     pub fn learned_reward(&self, reward: f32, info: &Info, done: bool, terminal_reward: f32) -> f32 {
         let went_around = done && info.reached_goal() && !info.went_over;
-        let reward = if went_around && self.require_went_over { reward - 2.0 * terminal_reward } else { reward };
+        let around_penalty = if self.went_around_neutral { terminal_reward } else { 2.0 * terminal_reward };
+        let reward = if went_around && self.require_went_over { reward - around_penalty } else { reward };
         let reward = if self.bootstraps(info) { reward + terminal_reward } else { reward };
         reward * self.reward_scale
     }
@@ -341,6 +349,21 @@ mod tests {
         assert_eq!((c.epsilon(0), c.epsilon(10_000)), (0.1, 0.1));
         assert_eq!(c.hidden_layers, vec![128; 4]);
         assert_eq!(c.loss, LossKind::Mse);
+    }
+
+    #[test]
+    fn going_around_learns_a_failure_or_nothing_and_going_over_the_reward() {
+        let scenario = crate::scenario::Scenario::default();
+        let r_t = scenario.reward.terminal_reward;
+        let mut env = crate::env::Env::new(scenario).unwrap();
+        env.reset(1, crate::env::Start::Segment(crate::env::Segment::D3));
+        let mut info = env.step(policy_core::Action::Stop).info;
+        info.end = Some(EndReason::ReachedGoal);
+        let learned = |c: &DqnConfig, went_over: bool| c.learned_reward(r_t, &Info { went_over, ..info }, true, r_t) / c.reward_scale;
+        let (failure, neutral) = (DqnConfig::default(), DqnConfig { went_around_neutral: true, ..DqnConfig::default() });
+        assert_eq!((learned(&failure, true), learned(&failure, false)), (r_t, -r_t));
+        assert_eq!((learned(&neutral, true), learned(&neutral, false)), (r_t, 0.0));
+        assert_eq!(learned(&DqnConfig::paper(), false), r_t, "the paper pays going around like going over");
     }
 
     #[test]
