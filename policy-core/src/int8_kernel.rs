@@ -37,8 +37,14 @@ pub fn dot_i8(row: &[u8], x: &[i16]) -> i32 {
             acc[k] += w[k] as i32 * x[k] as i32;
         }
     }
-    let tail: i32 = (chunks * LANES..x.len()).map(|i| row[i] as i8 as i32 * x[i] as i32).sum();
-    acc.iter().sum::<i32>() + tail
+    acc.iter().sum::<i32>().wrapping_add(row_tail(row, x, chunks * LANES))
+}
+
+/// Inputs `body..` of one row (`row` is the whole row), in scalar: what a kernel's wide loop
+/// leaves over.
+#[inline]
+fn row_tail(row: &[u8], x: &[i16], body: usize) -> i32 {
+    row[body..].iter().zip(&x[body..]).fold(0i32, |sum, (&w, &x)| sum.wrapping_add(w as i8 as i32 * x as i32))
 }
 
 /// The layer product with the fastest kernel this target has. `weights` holds `acc.len()` rows
@@ -101,14 +107,13 @@ pub mod m0 {
         }
         let body = d_in / STEP * STEP;
         let row = |j: usize| &weights[j * d_in..(j + 1) * d_in];
-        let tail = |row: &[u8]| row[body..].iter().zip(&x[body..]).fold(0i32, |sum, (&w, &x)| sum.wrapping_add(w as i8 as i32 * x as i32));
         for (pass, out) in acc.chunks_mut(ROWS_PER_PASS).enumerate() {
             let rows: [&[u8]; ROWS_PER_PASS] = core::array::from_fn(|r| row(pass * ROWS_PER_PASS + r.min(out.len() - 1)));
             // SAFETY: every row holds `d_in >= body` bytes, and the first `d_in` words of `wide`
             // are written.
             let sums = if body > 0 { unsafe { rows4(rows.map(|r| r.as_ptr()), wide.as_ptr().cast(), body) } } else { [0; ROWS_PER_PASS] };
             for ((a, sum), row) in out.iter_mut().zip(sums).zip(rows) {
-                *a = sum.wrapping_add(tail(row));
+                *a = sum.wrapping_add(super::row_tail(row, x, body));
             }
         }
     }
@@ -228,12 +233,12 @@ pub mod x86 {
                 for (w, y) in (&mut rows).zip(&mut outs) {
                     let sums = sum4($lanes::<ROWS_PER_PASS>(w, x, body));
                     for (r, (y, sum)) in y.iter_mut().zip(sums).enumerate() {
-                        *y = if body < d_in { sum.wrapping_add(tail(&w[r * d_in..(r + 1) * d_in], x, body)) } else { sum };
+                        *y = if body < d_in { sum.wrapping_add(super::row_tail(&w[r * d_in..(r + 1) * d_in], x, body)) } else { sum };
                     }
                 }
                 for (w, y) in rows.remainder().chunks_exact(d_in).zip(outs.into_remainder()) {
                     let [lanes] = $lanes::<1>(w, x, body);
-                    *y = sum1(lanes).wrapping_add(tail(w, x, body));
+                    *y = sum1(lanes).wrapping_add(super::row_tail(w, x, body));
                 }
             }
         };
@@ -337,12 +342,6 @@ pub mod x86 {
         let s2 = _mm_add_epi32(s4, _mm_unpackhi_epi64(s4, s4));
         _mm_cvtsi128_si32(_mm_add_epi32(s2, _mm_shuffle_epi32::<1>(s2)))
     }
-
-    /// Inputs `body..` of one row, in scalar.
-    #[inline]
-    fn tail(row: &[u8], x: &[i16], body: usize) -> i32 {
-        row[body..].iter().zip(&x[body..]).map(|(&w, &x)| w as i8 as i32 * x as i32).sum()
-    }
 }
 
 #[cfg(all(target_arch = "arm", target_feature = "dsp"))]
@@ -366,13 +365,7 @@ pub mod dsp {
             pairs[2 * g + 1] = (q[1] as u16 as u32) | (q[3] as u16 as u32) << 16;
         }
         let iterations = body / STEP;
-        let tail = |j: usize| -> i32 {
-            if body == d_in {
-                return 0;
-            }
-            let row = &weights[j * d_in + body..(j + 1) * d_in];
-            row.iter().zip(&x[body..]).map(|(&w, &x)| (w as i8 as i32) * (x as i32)).fold(0i32, i32::wrapping_add)
-        };
+        let tail = |j: usize| super::row_tail(&weights[j * d_in..(j + 1) * d_in], x, body);
         let mut j = 0;
         while j + ROWS_PER_PASS <= d_out {
             let sums = if iterations > 0 {
