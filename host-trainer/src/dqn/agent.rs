@@ -9,7 +9,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS, Symmetry};
 
-use super::config::{DqnConfig, LossKind, learning_rate_at};
+use super::config::{DqnConfig, LearningRateSchedule, LossKind};
 use super::network::{QNetwork, tensor_values};
 use super::normalise::Normaliser;
 use super::replay::Batch;
@@ -50,8 +50,7 @@ pub struct Agent {
     normaliser: Normaliser,
     /// Travels into every exported network: the inputs it learns from are canonical.
     symmetry: Symmetry,
-    learning_rate: f64,
-    learning_rate_warmup_updates: u64,
+    learning_rate: LearningRateSchedule,
     loss: LossKind,
     huber_delta: f32,
     double_dqn: bool,
@@ -87,8 +86,7 @@ impl Agent {
             optimizer: AdamConfig::new().init(),
             normaliser,
             symmetry: config.symmetry,
-            learning_rate: config.learning_rate,
-            learning_rate_warmup_updates: config.learning_rate_warmup_updates,
+            learning_rate: config.learning_rate_schedule(),
             loss: config.loss,
             huber_delta: config.huber_delta,
             double_dqn: config.double_dqn,
@@ -169,7 +167,7 @@ impl Agent {
         };
         let loss_value = tensor_values(loss.clone())[0];
         let grads = GradientsParams::from_grads(loss.backward(), &self.online);
-        self.online = self.optimizer.step(learning_rate_at(self.learning_rate, self.learning_rate_warmup_updates, self.updates), self.online.clone(), grads);
+        self.online = self.optimizer.step(self.learning_rate.at(self.updates), self.online.clone(), grads);
         self.updates += 1;
         loss_value
     }

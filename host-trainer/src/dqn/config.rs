@@ -45,6 +45,10 @@ pub struct DqnConfig {
     /// so Adam's first steps, about `learning_rate` on every weight whatever its gradient, do not
     /// throw a network started from `init_policy` off what it knew.
     pub learning_rate_warmup_updates: u64,
+    /// After the warm-up the rate falls linearly to `learning_rate_final` over this many updates,
+    /// then holds (0: no decay), so the late updates do not throw away what the early ones found.
+    pub learning_rate_decay_updates: u64,
+    pub learning_rate_final: f64,
     pub gamma: f32,
     /// Exploration probability, decayed linearly from start to end over `epsilon_decay_episodes`
     /// (0: constant `epsilon_start`, the paper's 0.1).
@@ -133,6 +137,8 @@ impl Default for DqnConfig {
             hidden_layers: vec![128; 4],
             learning_rate: 0.001,
             learning_rate_warmup_updates: 0,
+            learning_rate_decay_updates: 0,
+            learning_rate_final: 0.001,
             gamma: 0.98,
             epsilon_start: 0.3,
             epsilon_end: 0.05,
@@ -233,16 +239,47 @@ impl DqnConfig {
     }
 }
 
-/// The learning rate of update number `update` (0 first): `learning_rate` ramped linearly over
-/// the first `warmup_updates` updates (0: no ramp).
-pub fn learning_rate_at(learning_rate: f64, warmup_updates: u64, update: u64) -> f64 {
-    match warmup_updates {
-        0 => learning_rate,
-        warmup => learning_rate * ((update + 1) as f64 / warmup as f64).min(1.0),
+/// The learning rate over the updates: a linear warm-up from 0, then a linear decay to a final
+/// rate, then that rate (either phase may be empty).
+///
+/// ```
+/// use host_trainer::dqn::config::LearningRateSchedule;
+/// let schedule = LearningRateSchedule { rate: 0.001, warmup_updates: 10, decay_updates: 100, final_rate: 0.0001 };
+/// let close = |update, rate: f64| (schedule.at(update) - rate).abs() < 1e-12;
+/// assert!(close(4, 0.0005) && close(60, 0.00055) && close(1_000, 0.0001));
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LearningRateSchedule {
+    pub rate: f64,
+    pub warmup_updates: u64,
+    pub decay_updates: u64,
+    pub final_rate: f64,
+}
+
+impl LearningRateSchedule {
+    /// The rate of update number `update` (0 first).
+    pub fn at(&self, update: u64) -> f64 {
+        if update < self.warmup_updates {
+            return self.rate * ((update + 1) as f64 / self.warmup_updates as f64);
+        }
+        let decayed = match self.decay_updates {
+            0 => 0.0,
+            span => ((update - self.warmup_updates) as f64 / span as f64).min(1.0),
+        };
+        self.rate * (1.0 - decayed) + self.final_rate * decayed
     }
 }
 
 impl DqnConfig {
+    pub fn learning_rate_schedule(&self) -> LearningRateSchedule {
+        LearningRateSchedule {
+            rate: self.learning_rate,
+            warmup_updates: self.learning_rate_warmup_updates,
+            decay_updates: self.learning_rate_decay_updates,
+            final_rate: self.learning_rate_final,
+        }
+    }
+
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
         let shown = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: shown.clone(), source })?;
@@ -258,8 +295,10 @@ impl DqnConfig {
         if self.hidden_layers.is_empty() || self.hidden_layers.iter().any(|&w| w == 0 || w > policy_core_max_width()) {
             return fail("hidden_layers", &format!("{:?}", self.hidden_layers), "needs 1 or more widths in 1..=256");
         }
-        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
-            return fail("learning_rate", &self.learning_rate, "must be a finite number > 0");
+        for (name, rate) in [("learning_rate", self.learning_rate), ("learning_rate_final", self.learning_rate_final)] {
+            if !(rate.is_finite() && rate > 0.0) {
+                return fail(name, &rate, "must be a finite number > 0");
+            }
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return fail("gamma", &self.gamma, "must lie in [0, 1]");
@@ -367,9 +406,16 @@ mod tests {
     }
 
     #[test]
-    fn the_learning_rate_ramps_over_the_warm_up_then_holds() {
-        assert_eq!([0, 49, 99, 100, 10_000].map(|u| learning_rate_at(0.001, 100, u)), [0.00001, 0.0005, 0.001, 0.001, 0.001]);
-        assert_eq!(learning_rate_at(0.001, 0, 0), 0.001, "no warm-up");
+    fn the_learning_rate_ramps_over_the_warm_up_decays_then_holds() {
+        let ramp = LearningRateSchedule { rate: 0.001, warmup_updates: 100, decay_updates: 0, final_rate: 0.0001 };
+        assert_eq!([0, 49, 99, 100, 10_000].map(|u| ramp.at(u)), [0.00001, 0.0005, 0.001, 0.001, 0.001], "no decay");
+        assert_eq!(DqnConfig::default().learning_rate_schedule().at(0), 0.001, "the defaults hold one rate");
+        let decay = LearningRateSchedule { warmup_updates: 0, decay_updates: 1_000, ..ramp };
+        let rates = [0, 500, 1_000, 50_000].map(|u| decay.at(u));
+        assert!((rates[1] - 0.00055).abs() < 1e-12 && rates[2] == 0.0001 && rates[3] == 0.0001, "{rates:?}");
+        assert_eq!(rates[0], 0.001);
+        let refused = DqnConfig { learning_rate_final: 0.0, ..DqnConfig::default() }.validate().unwrap_err().to_string();
+        assert!(refused.contains("learning_rate_final"), "{refused}");
     }
 
     #[test]
