@@ -145,6 +145,10 @@ impl Agent {
 
     /// One gradient step on `batch`; returns the loss before the step.
     pub fn update(&mut self, batch: &Batch) -> f32 {
+        flushing_denormals(|| self.update_exact(batch))
+    }
+
+    fn update_exact(&mut self, batch: &Batch) -> f32 {
         let b = batch.size;
         self.scratch_states.clear();
         self.scratch_next.clear();
@@ -194,6 +198,21 @@ impl Agent {
     }
 }
 
+/// Runs `work` with denormal floats flushed to zero on this thread, then restores the mode.
+/// Adam's first moment of a weight whose gradient has stopped (a ReLU that no longer fires)
+/// decays by beta1 per update into the denormal range within a thousand updates, where x86
+/// arithmetic is many times slower: in training, two in five of Adam's values were denormal
+/// and an update took twice the bench's time. Values that small move no weight.
+fn flushing_denormals<T>(work: impl FnOnce() -> T) -> T {
+    // SAFETY: the mode is set for `work` only and restored after it. Rust assumes the default
+    // mode when it folds constants; a folded denormal here would only be a value too small to
+    // matter, and the same on every run.
+    #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+    return unsafe { no_denormals::no_denormals(work) };
+    #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
+    work()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,5 +237,12 @@ mod tests {
         next_q_online[4] = 9.0;
         let t = td_targets(&[1.0], &[0.5], &next_q_target, Some(&next_q_online));
         assert!((t[0] - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn denormals_are_flushed_inside_the_update_and_kept_after_it() {
+        let halve = || std::hint::black_box(f32::MIN_POSITIVE) / std::hint::black_box(2.0f32);
+        assert_eq!(flushing_denormals(halve), 0.0);
+        assert!(halve() > 0.0 && halve().is_subnormal(), "the thread's mode is restored");
     }
 }
