@@ -84,15 +84,13 @@ pub struct DqnConfig {
     /// nominal world (every range at zero width), so the robot as built stays in the training
     /// mix once the ranges are open.
     pub nominal_episode_fraction: f32,
-    /// Count reaching the goal as a success only if the robot went over the sphere: an episode
-    /// that reaches the goal by going around it learns -R_T instead of +R_T. The paper's reward
-    /// does not tell the two apart; its setting (dense obstacles) assumes the robot climbs.
-    pub require_went_over: bool,
-    /// With `require_went_over`, reaching the goal round the sphere learns 0 instead of -R_T: it
-    /// ranks between going over (+R_T) and failing (-R_T at the step limit). Without it, a policy
-    /// that has not gone over learns to stop short of the goal line and wait, since the step
-    /// limit's -R_T comes later and is discounted more.
-    pub went_around_neutral: bool,
+    /// What reaching the goal round the sphere learns, in multiples of R_T: -1 a failure (the
+    /// robot must climb: the paper's setting assumes dense obstacles), 1 a success (the paper's
+    /// reward does not tell the two apart), or between: going over (+R_T) ranks first, going
+    /// round next and failing (-R_T at the step limit) last, so a policy that cannot climb a
+    /// world still reaches the goal. At -1 a policy that has not gone over learns to stop short
+    /// of the goal line and wait, since the step limit's -R_T comes later, discounted more.
+    pub went_around_reward: f32,
     /// An episode cut off by the step limit is a time limit, not a failure the state shows (the
     /// state has no clock): it learns without the -R_T the paper pays then and bootstraps from
     /// its last state, as a truncated Gymnasium episode does (Pardo et al. 2018, "Time Limits in
@@ -158,8 +156,7 @@ impl Default for DqnConfig {
             steps_per_env_per_round: 8,
             randomize_ramp_episodes: 1500,
             nominal_episode_fraction: 0.0,
-            require_went_over: true,
-            went_around_neutral: false,
+            went_around_reward: -1.0,
             bootstrap_step_limit: false,
             mirror_augment: false,
             symmetry: Symmetry::Mirror,
@@ -194,8 +191,7 @@ impl DqnConfig {
             parallel_envs: 1,
             steps_per_env_per_round: 1,
             randomize_ramp_episodes: 0,
-            require_went_over: false,
-            went_around_neutral: false,
+            went_around_reward: 1.0,
             bootstrap_step_limit: false,
             symmetry: Symmetry::None,
             select_every_episodes: 0,
@@ -220,14 +216,13 @@ pub enum ConfigError {
 }
 
 impl DqnConfig {
-    /// The reward the learner stores for one step, shaped by this config: with
-    /// `require_went_over`, reaching the goal round the sphere pays the terminal penalty (with
-    /// `went_around_neutral`, nothing) instead of the reward (the paper's reward pays both alike);
-    /// with `bootstrap_step_limit` the step limit pays none; then times `reward_scale`.
+    /// The reward the learner stores for one step, shaped by this config: reaching the goal
+    /// round the sphere pays `went_around_reward` x R_T instead of R_T (the paper's reward pays
+    /// both alike); with `bootstrap_step_limit` the step limit pays none; then times
+    /// `reward_scale`.
     pub fn learned_reward(&self, reward: f32, info: &Info, done: bool, terminal_reward: f32) -> f32 {
         let went_around = done && info.reached_goal() && !info.went_over;
-        let around_penalty = if self.went_around_neutral { terminal_reward } else { 2.0 * terminal_reward };
-        let reward = if went_around && self.require_went_over { reward - around_penalty } else { reward };
+        let reward = if went_around { reward - (1.0 - self.went_around_reward) * terminal_reward } else { reward };
         let reward = if self.bootstraps(info) { reward + terminal_reward } else { reward };
         reward * self.reward_scale
     }
@@ -299,6 +294,9 @@ impl DqnConfig {
             if !(rate.is_finite() && rate > 0.0) {
                 return fail(name, &rate, "must be a finite number > 0");
             }
+        }
+        if !(-1.0..=1.0).contains(&self.went_around_reward) {
+            return fail("went_around_reward", &self.went_around_reward, "must lie in [-1, 1] (multiples of R_T)");
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return fail("gamma", &self.gamma, "must lie in [0, 1]");
@@ -391,7 +389,7 @@ mod tests {
     }
 
     #[test]
-    fn going_around_learns_a_failure_or_nothing_and_going_over_the_reward() {
+    fn going_around_learns_its_share_of_the_reward_and_going_over_all_of_it() {
         let scenario = crate::scenario::Scenario::default();
         let r_t = scenario.reward.terminal_reward;
         let mut env = crate::env::Env::new(scenario).unwrap();
@@ -399,9 +397,12 @@ mod tests {
         let mut info = env.step(policy_core::Action::Stop).info;
         info.end = Some(EndReason::ReachedGoal);
         let learned = |c: &DqnConfig, went_over: bool| c.learned_reward(r_t, &Info { went_over, ..info }, true, r_t) / c.reward_scale;
-        let (failure, neutral) = (DqnConfig::default(), DqnConfig { went_around_neutral: true, ..DqnConfig::default() });
-        assert_eq!((learned(&failure, true), learned(&failure, false)), (r_t, -r_t));
-        assert_eq!((learned(&neutral, true), learned(&neutral, false)), (r_t, 0.0));
+        let around = |went_around_reward| DqnConfig { went_around_reward, ..DqnConfig::default() };
+        assert_eq!((learned(&DqnConfig::default(), true), learned(&DqnConfig::default(), false)), (r_t, -r_t));
+        assert_eq!((learned(&around(0.0), true), learned(&around(0.0), false)), (r_t, 0.0));
+        assert_eq!(learned(&around(0.5), false), 0.5 * r_t);
+        let refused = around(1.5).validate().unwrap_err().to_string();
+        assert!(refused.contains("went_around_reward"), "{refused}");
         assert_eq!(learned(&DqnConfig::paper(), false), r_t, "the paper pays going around like going over");
     }
 

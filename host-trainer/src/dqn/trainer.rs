@@ -681,7 +681,7 @@ impl Trainer {
     /// Greedy episodes of `weights` on `starts_per_segment` held-out starts per segment from base
     /// seed `seed`, in the training scenario (every range at full width) and, with
     /// `judge_nominal`, in its nominal world too: the worst and the mean over those segments'
-    /// fractions that reached the goal by going over.
+    /// fractions that reached the goal (on the nominal world: by going over).
     fn judge(&self, weights: &[u8], starts_per_segment: u32, seed: u64) -> Result<(f32, f32), TrainError> {
         let network = Network::from_bytes(weights).map_err(TrainError::Export)?;
         TrainedController::new(network.clone()).map_err(TrainError::Export)?;
@@ -692,10 +692,13 @@ impl Trainer {
         let nominal = (self.spec.config.judge_nominal && scenario.randomize.is_some()).then(|| scenario.nominal());
         let mut rates = Vec::new();
         for world in std::iter::once(scenario).chain(nominal.as_ref()) {
+            // What issue 13's targets count: on randomised worlds reaching the goal, on one
+            // world (the robot as built) going over as well.
+            let must_go_over = world.randomize.is_none();
             let outcomes = run_episodes(world, &self.spec.segments, starts_per_segment, seed, &factory)?;
             rates.extend(self.spec.segments.iter().map(|&segment| {
-                let climbed = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && o.went_over).count();
-                climbed as f32 / starts_per_segment as f32
+                let succeeded = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && (o.went_over || !must_go_over)).count();
+                succeeded as f32 / starts_per_segment as f32
             }));
         }
         let worst = rates.iter().copied().fold(1.0, f32::min);
