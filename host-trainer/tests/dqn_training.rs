@@ -117,29 +117,35 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     let _ = std::fs::remove_dir_all(resumed_dir);
 }
 
-/// Best-network selection over two segments: each selection judges the latest network and the
-/// weight average; the best `finalists` are judged again on more starts, and the exported network
+/// Best-network selection over two segments: each selection judges the weight average (the
+/// latest network only without one); the best `finalists` are judged again on more starts, and the exported network
 /// is the finalist that did best there, scored by its worst segment (a multiple of 1 / starts).
 #[test]
 fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     let dir = scratch_dir("select");
-    let config = DqnConfig { select_every_episodes: 2, select_starts_per_segment: 2, weight_average_steps: 500, finalists: 3, final_starts_per_segment: 4, ..small_config(6) };
+    let config = DqnConfig { select_every_episodes: 2, select_starts_per_segment: 2, weight_average_steps: 500, finalists: 2, final_starts_per_segment: 4, ..small_config(6) };
     let first = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(config.clone(), dir.clone(), false) };
     let outcome = Trainer::new(first).unwrap().run(None).unwrap();
     let kinds: Vec<JudgedNetwork> = outcome.selections.iter().map(|s| s.network).collect();
-    assert!(kinds.contains(&JudgedNetwork::Latest) && kinds.contains(&JudgedNetwork::Average), "{kinds:?}");
-    assert_eq!(outcome.finals.len(), 3, "the best 3 of {} judged networks are judged again", outcome.selections.len());
+    assert!(!kinds.is_empty() && kinds.iter().all(|&k| k == JudgedNetwork::Average), "{kinds:?}");
+    assert_eq!(outcome.finals.len(), 2, "the best 2 of {} judged networks are judged again", outcome.selections.len());
     let (episode, score) = outcome.selected.expect("selection ran");
     let best = outcome.finals.iter().map(|f| (f.worst_segment, f.all_segments)).fold((0.0f32, 0.0f32), |a, b| if b > a { b } else { a });
     assert_eq!(score, best.0, "the exported network is the best finalist");
     assert!(outcome.finals.iter().any(|f| f.episode == episode && Some(f.network) == outcome.selected_network));
     assert!([0.0, 0.25, 0.5, 0.75, 1.0].contains(&score), "score {score} is not a per-segment rate of 4 starts");
-    assert_eq!(finalists(&outcome.finals), best_selections(&outcome.selections, 3));
+    assert_eq!(finalists(&outcome.finals), best_selections(&outcome.selections, 2));
     // A finished run extended: its new selections change the finalists, which are judged again.
-    let longer = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(DqnConfig { episodes: 12, ..config }, dir.clone(), true) };
+    let longer = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(DqnConfig { episodes: 12, ..config.clone() }, dir.clone(), true) };
     let extended = Trainer::new(longer).unwrap().run(None).unwrap();
     assert!(extended.selections.len() > outcome.selections.len());
-    assert_eq!(finalists(&extended.finals), best_selections(&extended.selections, 3));
+    assert_eq!(finalists(&extended.finals), best_selections(&extended.selections, 2));
+    let _ = std::fs::remove_dir_all(dir);
+    // Without the average, the latest network is judged.
+    let dir = scratch_dir("select-latest");
+    let latest = TrainSpec { segments: vec![Segment::D3], ..spec(DqnConfig { weight_average_steps: 0, finalists: 1, ..config }, dir.clone(), false) };
+    let outcome = Trainer::new(latest).unwrap().run(None).unwrap();
+    assert!(!outcome.selections.is_empty() && outcome.selections.iter().all(|s| s.network == JudgedNetwork::Latest), "{:?}", outcome.selections);
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -108,7 +108,9 @@ pub struct DqnConfig {
     /// Greedy episodes per segment in each of those evaluations.
     pub select_starts_per_segment: u32,
     /// Polyak averaging: an exponential moving average of the online weights over about this
-    /// many environment steps is judged beside the latest network at each selection (0: off).
+    /// many environment steps is judged at each selection instead of the latest network (0: off,
+    /// the latest is judged). The average is the steadier network to pick from, and judging costs
+    /// as much simulation as training: judging both halved the run's speed.
     pub weight_average_steps: u64,
     /// Selection judges each network in the nominal world too, on as many starts, and scores it
     /// by the worst segment of both: a pick must serve the robot as built as well as its

@@ -705,31 +705,30 @@ impl Trainer {
         Ok((worst, rates.iter().sum::<f32>() / rates.len().max(1) as f32))
     }
 
-    /// Judges the latest network and the weight average on the selection starts; keeps the best
-    /// `finalists` networks seen so far.
+    /// Judges the weight average (without one, the latest network) on the selection starts;
+    /// keeps the best `finalists` networks seen so far.
     fn select(&mut self) -> Result<(), TrainError> {
         let c = self.spec.config.clone();
         let latest = self.agent.export(STACK_LEN);
-        let average = (c.weight_average_steps > 0).then(|| self.run.average.network(&latest)).flatten();
-        let judged = [(JudgedNetwork::Latest, Some(latest)), (JudgedNetwork::Average, average)];
-        for (kind, network) in judged {
-            let Some(network) = network else { continue };
-            let weights = network.encode().map_err(TrainError::Export)?;
-            let (score, overall) = self.judge(&weights, c.select_starts_per_segment, selection_seed(c.seed))?;
-            let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: score, all_segments: overall };
-            self.run.selections.push(record.clone());
-            self.run.candidates.push(Candidate { record, weights });
-            self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
-            self.run.candidates.truncate(c.finalists);
-            self.run.finals.clear();
-            let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
-            self.log(&format!(
-                "episode {}: greedy selection ({kind:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
-                self.run.episode,
-                score * 100.0,
-                overall * 100.0
-            ));
-        }
+        let (kind, network) = match (c.weight_average_steps > 0).then(|| self.run.average.network(&latest)).flatten() {
+            Some(average) => (JudgedNetwork::Average, average),
+            None => (JudgedNetwork::Latest, latest),
+        };
+        let weights = network.encode().map_err(TrainError::Export)?;
+        let (score, overall) = self.judge(&weights, c.select_starts_per_segment, selection_seed(c.seed))?;
+        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: score, all_segments: overall };
+        self.run.selections.push(record.clone());
+        self.run.candidates.push(Candidate { record, weights });
+        self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
+        self.run.candidates.truncate(c.finalists);
+        self.run.finals.clear();
+        let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
+        self.log(&format!(
+            "episode {}: greedy selection ({kind:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
+            self.run.episode,
+            score * 100.0,
+            overall * 100.0
+        ));
         Ok(())
     }
 
