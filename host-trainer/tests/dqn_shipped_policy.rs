@@ -148,12 +148,12 @@ fn summary(report: &EvalReport) -> serde_json::Value {
 }
 
 /// Floors asserted in CI, below the shipped policy's measured figures by about the noise of their
-/// sample sizes (policies/README.md, baseline x86-64 build: nominal reached >= 99% and went over
-/// >= 85.5% in every segment, randomised reached >= 52%, 32 of 36 extremes held, int8 within 2.5
-/// points of f32). The x86-64-v3 build, whose physics differs only in the last bits, measured 34
-/// of 36 and 2 points: at 40 starts an extreme's worst segment moves by 2 starts between them.
-const ASSERTED_NOMINAL_REACHED: f64 = 0.95;
-const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.80;
-const ASSERTED_RANDOMIZED_REACHED: f64 = 0.45;
-const ASSERTED_EXTREMES_HELD: usize = 30;
+/// sample sizes (policies/README.md, baseline x86-64 build: nominal reached >= 93.5% and went over
+/// >= 78% in every segment, randomised reached >= 86%, 34 of 36 extremes held, int8
+/// within 1.5 points of f32 on the nominal world). At 40 starts an extreme's worst segment moves by
+/// a start or two between builds whose physics differs in the last bits.
+const ASSERTED_NOMINAL_REACHED: f64 = 0.90;
+const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.72;
+const ASSERTED_RANDOMIZED_REACHED: f64 = 0.78;
+const ASSERTED_EXTREMES_HELD: usize = 31;
 const ASSERTED_INT8_MAX_POINTS: f64 = 3.5;

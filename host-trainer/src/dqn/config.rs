@@ -158,7 +158,7 @@ impl Default for DqnConfig {
             steps_per_env_per_round: 8,
             randomize_ramp_episodes: 1500,
             nominal_episode_fraction: 0.0,
-            went_around_reward: -1.0,
+            went_around_reward: 0.25,
             bootstrap_step_limit: false,
             mirror_augment: false,
             symmetry: Symmetry::Mirror,
@@ -400,7 +400,8 @@ mod tests {
         info.end = Some(EndReason::ReachedGoal);
         let learned = |c: &DqnConfig, went_over: bool| c.learned_reward(r_t, &Info { went_over, ..info }, true, r_t) / c.reward_scale;
         let around = |went_around_reward| DqnConfig { went_around_reward, ..DqnConfig::default() };
-        assert_eq!((learned(&DqnConfig::default(), true), learned(&DqnConfig::default(), false)), (r_t, -r_t));
+        assert_eq!((learned(&around(-1.0), true), learned(&around(-1.0), false)), (r_t, -r_t));
+        assert_eq!(learned(&DqnConfig::default(), false), 0.25 * r_t, "the defaults: a quarter of the reward");
         assert_eq!((learned(&around(0.0), true), learned(&around(0.0), false)), (r_t, 0.0));
         assert_eq!(learned(&around(0.5), false), 0.5 * r_t);
         let refused = around(1.5).validate().unwrap_err().to_string();
