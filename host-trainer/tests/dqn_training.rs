@@ -118,8 +118,9 @@ fn an_interrupted_run_resumes_as_the_same_run() {
 }
 
 /// Best-network selection over two segments: each selection judges the weight average (the
-/// latest network only without one); the best `finalists` are judged again on more starts, and the exported network
-/// is the finalist that did best there, scored by its worst segment (a multiple of 1 / starts).
+/// latest network only without one); the best `finalists` are judged again on more starts, and
+/// the exported network is the finalist that did best there, scored by its worst segment (a
+/// multiple of 1 / starts).
 #[test]
 fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     let dir = scratch_dir("select");
