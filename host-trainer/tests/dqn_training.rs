@@ -83,15 +83,19 @@ fn a_short_run_on_randomised_worlds_beats_the_random_policy() {
 
 #[test]
 fn an_interrupted_run_resumes_as_the_same_run() {
+    // A selection after every round that finishes an episode: the stop below comes right after
+    // one started, so its judgement is still running in the background and is resumed from the
+    // checkpoint.
+    let config = || DqnConfig { select_every_episodes: 1, select_starts_per_segment: 2, finalists: 2, final_starts_per_segment: 2, ..small_config(16) };
     let straight_dir = scratch_dir("straight");
-    let straight = Trainer::new(spec(small_config(16), straight_dir.clone(), false)).unwrap().run(None).unwrap();
+    let straight = Trainer::new(spec(config(), straight_dir.clone(), false)).unwrap().run(None).unwrap();
 
     let resumed_dir = scratch_dir("resumed");
     let stopped_at;
     {
         // Stopped at the end of the round in which the fifth episode finished, with episodes still
         // running in some worlds; the process state is dropped, only the files remain.
-        let mut first = Trainer::new(TrainSpec { live_page: true, ..spec(small_config(16), resumed_dir.clone(), false) }).unwrap();
+        let mut first = Trainer::new(TrainSpec { live_page: true, ..spec(config(), resumed_dir.clone(), false) }).unwrap();
         first.run(Some(5)).unwrap();
         stopped_at = first.episode();
     }
@@ -101,7 +105,7 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     assert_eq!(rows(&resumed_dir), stopped_at as usize, "metrics.csv holds every finished episode");
     let page = std::fs::read_to_string(resumed_dir.join(TRAINING_PAGE)).unwrap();
     assert!(page.contains("http-equiv=\"refresh\""), "an unfinished run's page reloads itself");
-    let mut second = Trainer::new(TrainSpec { live_page: true, ..spec(small_config(16), resumed_dir.clone(), true) }).unwrap();
+    let mut second = Trainer::new(TrainSpec { live_page: true, ..spec(config(), resumed_dir.clone(), true) }).unwrap();
     assert_eq!(second.episode(), stopped_at, "resumes where the checkpoint was taken");
     let resumed = second.run(None).unwrap();
     assert_eq!(rows(&resumed_dir), 16, "the resumed run goes on appending, each episode once");
@@ -112,7 +116,9 @@ fn an_interrupted_run_resumes_as_the_same_run() {
         assert_eq!((a.episode, a.steps, a.episode_return, a.mean_loss, a.updates), (b.episode, b.steps, b.episode_return, b.mean_loss, b.updates));
     }
     assert_eq!(resumed.network, straight.network, "same weights bit for bit");
-    assert!(Trainer::new(spec(DqnConfig { gamma: 0.5, ..small_config(16) }, resumed_dir.clone(), true)).is_err(), "a different config must not resume");
+    assert_eq!(resumed.selections, straight.selections, "the same judgements, the interrupted one included");
+    assert_eq!((resumed.selected, resumed.finals.len()), (straight.selected, 2));
+    assert!(Trainer::new(spec(DqnConfig { gamma: 0.5, ..config() }, resumed_dir.clone(), true)).is_err(), "a different config must not resume");
     let _ = std::fs::remove_dir_all(straight_dir);
     let _ = std::fs::remove_dir_all(resumed_dir);
 }

@@ -9,6 +9,7 @@ pub mod average;
 pub mod bench;
 pub mod config;
 pub mod export;
+pub mod judge;
 pub mod metrics;
 pub mod network;
 pub mod normalise;

@@ -17,8 +17,9 @@
 //! - sync: the target network copies the online one every `target_sync_episodes`
 //!   ([`Trainer::run`]); every `select_every_episodes` the greedy network, and the Polyak
 //!   average of the recent weights (`average.rs`), are judged on held-out starts and the best
-//!   `finalists` kept (`Trainer::select`); at the end they are judged again on more, fresh starts
-//!   and the best is exported (`Trainer::judge_finalists`).
+//!   `finalists` kept (`Trainer::select`, judged in the background by `judge.rs` while the rounds
+//!   go on); at the end they are judged again on more, fresh starts and the best is exported
+//!   (`Trainer::judge_finalists`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -34,13 +35,12 @@ use serde::{Deserialize, Serialize};
 use super::agent::Agent;
 use super::average::WeightAverage;
 use super::config::{DqnConfig, NormalisationKind};
+use super::judge::{BackgroundJudge, Judge, Score};
 use super::metrics::{EpisodeRecord, JudgedNetwork, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{Env, Info, Segment, Start};
-use crate::episodes::run_episodes;
 use crate::scenario::Scenario;
-use crate::trained::TrainedController;
 
 /// Network input width.
 pub const D_IN: usize = STACK_LEN * OBS_LEN;
@@ -152,6 +152,8 @@ struct RunState {
     average: WeightAverage,
     /// The best `finalists` networks so far by their selection scores, best first.
     candidates: Vec<Candidate>,
+    /// The network being judged in the background, its scores not yet known (restarted on resume).
+    judging: Option<Candidate>,
     selections: Vec<SelectionRecord>,
     /// The final judgement of `candidates`, one record each in their order, once the run has
     /// finished; emptied when a selection changes them (a finished run extended).
@@ -386,10 +388,13 @@ pub struct RoundTiming {
     pub collect_s: f64,
     /// The learner's updates alone.
     pub learn_s: f64,
+    /// Training stopped until a background judgement was done.
+    pub judge_wait_s: f64,
 }
 
 pub struct Trainer {
     timing: RoundTiming,
+    judge: BackgroundJudge,
     spec: TrainSpec,
     agent: Agent,
     run: RunState,
@@ -466,6 +471,7 @@ impl Trainer {
                 acting: Vec::new(),
                 average: WeightAverage::default(),
                 candidates: Vec::new(),
+                judging: None,
                 selections: Vec::new(),
                 finals: Vec::new(),
                 records: Vec::new(),
@@ -488,8 +494,14 @@ impl Trainer {
         std::fs::create_dir_all(&spec.dir).map_err(|source| TrainError::Io { path: spec.dir.display().to_string(), source })?;
         let metrics_path = spec.dir.join(METRICS_FILE);
         let metrics = MetricsLog::start(metrics_path.clone(), &run.records).map_err(|source| TrainError::Io { path: metrics_path.display().to_string(), source })?;
-        let mut trainer = Self { timing: RoundTiming::default(), sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
+        let judge = BackgroundJudge::new(Judge { scenario: spec.scenario.clone(), segments: spec.segments.clone(), nominal: c.judge_nominal });
+        let mut trainer =
+            Self { timing: RoundTiming::default(), judge, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
+        if let Some(candidate) = &trainer.run.judging {
+            let c = &trainer.spec.config;
+            trainer.judge.start(candidate.weights.clone(), c.select_starts_per_segment, selection_seed(c.seed));
+        }
         Ok(trainer)
     }
 
@@ -538,11 +550,13 @@ impl Trainer {
         while !self.all_done() && self.run.episode < stop_at {
             let before = self.run.episode;
             self.round(&c, wall_before, &started)?;
+            self.take_verdict(false)?;
             let e = self.run.episode;
             if crossed(before, e, c.target_sync_episodes) {
                 self.agent.sync_target();
             }
             if crossed(before, e, c.select_every_episodes) && self.run.normaliser.is_some() {
+                self.take_verdict(true)?;
                 self.select()?;
             }
             if crossed(before, e, c.checkpoint_every_episodes) {
@@ -553,6 +567,9 @@ impl Trainer {
             if crossed(before, e, LIVE_WRITE_EVERY_EPISODES) {
                 self.write_live(true)?;
             }
+        }
+        if self.all_done() {
+            self.take_verdict(true)?;
         }
         if self.all_done() && self.run.finals.is_empty() && self.run.candidates.len() > 1 {
             self.judge_finalists()?;
@@ -678,56 +695,45 @@ impl Trainer {
         self.run.normaliser = Some(normaliser);
     }
 
-    /// Greedy episodes of `weights` on `starts_per_segment` held-out starts per segment from base
-    /// seed `seed`, in the training scenario (every range at full width) and, with
-    /// `judge_nominal`, in its nominal world too: the worst and the mean over those segments'
-    /// fractions that reached the goal (on the nominal world: by going over).
-    fn judge(&self, weights: &[u8], starts_per_segment: u32, seed: u64) -> Result<(f32, f32), TrainError> {
-        let network = Network::from_bytes(weights).map_err(TrainError::Export)?;
-        TrainedController::new(network.clone()).map_err(TrainError::Export)?;
-        let factory = |_: Segment, _: u64| -> Box<dyn crate::controller::Controller + '_> {
-            Box::new(TrainedController::new(network.clone()).expect("validated just above"))
-        };
-        let scenario = &self.spec.scenario;
-        let nominal = (self.spec.config.judge_nominal && scenario.randomize.is_some()).then(|| scenario.nominal());
-        let mut rates = Vec::new();
-        for world in std::iter::once(scenario).chain(nominal.as_ref()) {
-            // What issue 13's targets count: on randomised worlds reaching the goal, on one
-            // world (the robot as built) going over as well.
-            let must_go_over = world.randomize.is_none();
-            let outcomes = run_episodes(world, &self.spec.segments, starts_per_segment, seed, &factory)?;
-            rates.extend(self.spec.segments.iter().map(|&segment| {
-                let succeeded = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && (o.went_over || !must_go_over)).count();
-                succeeded as f32 / starts_per_segment as f32
-            }));
-        }
-        let worst = rates.iter().copied().fold(1.0, f32::min);
-        Ok((worst, rates.iter().sum::<f32>() / rates.len().max(1) as f32))
-    }
-
-    /// Judges the weight average (without one, the latest network) on the selection starts;
-    /// keeps the best `finalists` networks seen so far.
+    /// Starts judging the weight average (without one, the latest network) on the selection
+    /// starts, in the background.
     fn select(&mut self) -> Result<(), TrainError> {
-        let c = self.spec.config.clone();
+        let c = &self.spec.config;
         let latest = self.agent.export(STACK_LEN);
         let (kind, network) = match (c.weight_average_steps > 0).then(|| self.run.average.network(&latest)).flatten() {
             Some(average) => (JudgedNetwork::Average, average),
             None => (JudgedNetwork::Latest, latest),
         };
         let weights = network.encode().map_err(TrainError::Export)?;
-        let (score, overall) = self.judge(&weights, c.select_starts_per_segment, selection_seed(c.seed))?;
-        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: score, all_segments: overall };
+        self.judge.start(weights.clone(), c.select_starts_per_segment, selection_seed(c.seed));
+        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN };
+        self.run.judging = Some(Candidate { record, weights });
+        Ok(())
+    }
+
+    /// Records the background judgement's verdict once it is in (`wait`: training stops until
+    /// it is) and keeps the best `finalists` networks seen so far.
+    fn take_verdict(&mut self, wait: bool) -> Result<(), TrainError> {
+        let waiting = Instant::now();
+        let Some(verdict) = self.judge.verdict(wait) else { return Ok(()) };
+        self.timing.judge_wait_s += waiting.elapsed().as_secs_f64();
+        let Score { worst_segment, all_segments } = verdict?;
+        let mut candidate = self.run.judging.take().expect("a verdict answers the network being judged");
+        candidate.record.worst_segment = worst_segment;
+        candidate.record.all_segments = all_segments;
+        let record = candidate.record.clone();
         self.run.selections.push(record.clone());
-        self.run.candidates.push(Candidate { record, weights });
+        self.run.candidates.push(candidate);
         self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
-        self.run.candidates.truncate(c.finalists);
+        self.run.candidates.truncate(self.spec.config.finalists);
         self.run.finals.clear();
         let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
         self.log(&format!(
-            "episode {}: greedy selection ({kind:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
-            self.run.episode,
-            score * 100.0,
-            overall * 100.0
+            "episode {}: greedy selection ({:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
+            record.episode,
+            record.network,
+            worst_segment * 100.0,
+            all_segments * 100.0
         ));
         Ok(())
     }
@@ -738,14 +744,14 @@ impl Trainer {
         let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
         let mut finals = Vec::with_capacity(self.run.candidates.len());
         for candidate in &self.run.candidates {
-            let (score, overall) = self.judge(&candidate.weights, c.final_starts_per_segment, seed)?;
-            let record = SelectionRecord { worst_segment: score, all_segments: overall, ..candidate.record.clone() };
+            let Score { worst_segment, all_segments } = self.judge.judge().score(&candidate.weights, c.final_starts_per_segment, seed)?;
+            let record = SelectionRecord { worst_segment, all_segments, ..candidate.record.clone() };
             self.log(&format!(
                 "final judgement: episode {} ({:?}), worst segment {:.1}%, all {:.1}% on {} starts per segment",
                 record.episode,
                 record.network,
-                score * 100.0,
-                overall * 100.0,
+                worst_segment * 100.0,
+                all_segments * 100.0,
                 c.final_starts_per_segment
             ));
             finals.push(record);
@@ -778,13 +784,14 @@ impl Trainer {
         let e = self.run.episode;
         let t = self.timing;
         let status = format!(
-            "avg100 reward {avg:7.1} | goal {:5.1}% | {:.0} steps/s | updates {} | rounds: collect {:.0}%, learn {:.0}% of {:.0} s",
+            "avg100 reward {avg:7.1} | goal {:5.1}% | {:.0} steps/s | updates {} | rounds: collect {:.0}%, learn {:.0}% of {:.0} s | judge waited {:.0} s",
             success * 100.0,
             self.run.env_steps as f64 / wall_s.max(1e-9),
             self.agent.updates(),
             100.0 * t.collect_s / t.round_s.max(1e-9),
             100.0 * t.learn_s / t.round_s.max(1e-9),
-            t.round_s
+            t.round_s,
+            t.judge_wait_s
         );
         bar.set_position(e);
         if bar.is_hidden() && crossed(before, e, LOG_EVERY_EPISODES) {
