@@ -388,7 +388,7 @@ pub struct RoundTiming {
     pub collect_s: f64,
     /// The learner's updates alone.
     pub learn_s: f64,
-    /// Training stopped until a background judgement was done.
+    /// Training stopped while its threads finished a background judgement.
     pub judge_wait_s: f64,
 }
 
@@ -494,13 +494,13 @@ impl Trainer {
         std::fs::create_dir_all(&spec.dir).map_err(|source| TrainError::Io { path: spec.dir.display().to_string(), source })?;
         let metrics_path = spec.dir.join(METRICS_FILE);
         let metrics = MetricsLog::start(metrics_path.clone(), &run.records).map_err(|source| TrainError::Io { path: metrics_path.display().to_string(), source })?;
-        let judge = BackgroundJudge::new(Judge { scenario: spec.scenario.clone(), segments: spec.segments.clone(), nominal: c.judge_nominal });
+        let judge = BackgroundJudge::new(Judge::new(&spec.scenario, &spec.segments, c.judge_nominal)?);
         let mut trainer =
             Self { timing: RoundTiming::default(), judge, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
         if let Some(candidate) = &trainer.run.judging {
             let c = &trainer.spec.config;
-            trainer.judge.start(candidate.weights.clone(), c.select_starts_per_segment, selection_seed(c.seed));
+            trainer.judge.start(candidate.weights.clone(), c.select_starts_per_segment, selection_seed(c.seed))?;
         }
         Ok(trainer)
     }
@@ -550,13 +550,13 @@ impl Trainer {
         while !self.all_done() && self.run.episode < stop_at {
             let before = self.run.episode;
             self.round(&c, wall_before, &started)?;
-            self.take_verdict(false)?;
+            self.take_verdict(false);
             let e = self.run.episode;
             if crossed(before, e, c.target_sync_episodes) {
                 self.agent.sync_target();
             }
             if crossed(before, e, c.select_every_episodes) && self.run.normaliser.is_some() {
-                self.take_verdict(true)?;
+                self.take_verdict(true);
                 self.select()?;
             }
             if crossed(before, e, c.checkpoint_every_episodes) {
@@ -569,7 +569,7 @@ impl Trainer {
             }
         }
         if self.all_done() {
-            self.take_verdict(true)?;
+            self.take_verdict(true);
         }
         if self.all_done() && self.run.finals.is_empty() && self.run.candidates.len() > 1 {
             self.judge_finalists()?;
@@ -705,19 +705,19 @@ impl Trainer {
             None => (JudgedNetwork::Latest, latest),
         };
         let weights = network.encode().map_err(TrainError::Export)?;
-        self.judge.start(weights.clone(), c.select_starts_per_segment, selection_seed(c.seed));
+        self.judge.start(weights.clone(), c.select_starts_per_segment, selection_seed(c.seed))?;
         let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN };
         self.run.judging = Some(Candidate { record, weights });
         Ok(())
     }
 
-    /// Records the background judgement's verdict once it is in (`wait`: training stops until
-    /// it is) and keeps the best `finalists` networks seen so far.
-    fn take_verdict(&mut self, wait: bool) -> Result<(), TrainError> {
+    /// Records the background judgement's verdict once it is in (`finish`: training stops
+    /// while this thread and rayon's pool play what is left) and keeps the best `finalists`
+    /// networks seen so far.
+    fn take_verdict(&mut self, finish: bool) {
         let waiting = Instant::now();
-        let Some(verdict) = self.judge.verdict(wait) else { return Ok(()) };
+        let Some(Score { worst_segment, all_segments }) = self.judge.verdict(finish) else { return };
         self.timing.judge_wait_s += waiting.elapsed().as_secs_f64();
-        let Score { worst_segment, all_segments } = verdict?;
         let mut candidate = self.run.judging.take().expect("a verdict answers the network being judged");
         candidate.record.worst_segment = worst_segment;
         candidate.record.all_segments = all_segments;
@@ -735,7 +735,6 @@ impl Trainer {
             worst_segment * 100.0,
             all_segments * 100.0
         ));
-        Ok(())
     }
 
     /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts.
