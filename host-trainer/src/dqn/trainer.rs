@@ -15,8 +15,8 @@
 //!   TD targets from the target network, double DQN optional (`agent::td_targets`), the Huber
 //!   or MSE loss and one Adam step ([`Agent::update`]);
 //! - sync: the target network copies the online one every `target_sync_episodes`
-//!   ([`Trainer::run`]); every `select_every_episodes` the greedy network, and the Polyak
-//!   average of the recent weights (`average.rs`), are judged on held-out starts and the best
+//!   ([`Trainer::run`]); every `select_every_episodes` the Polyak average of the recent weights
+//!   (`average.rs`; without one, the greedy network) is judged on held-out starts and the best
 //!   `finalists` kept (`Trainer::select`, judged in the background by `judge.rs` while the rounds
 //!   go on); at the end they are judged again on more, fresh starts and the best is exported
 //!   (`Trainer::judge_finalists`).
