@@ -114,7 +114,9 @@ impl Judgement {
 
     /// Plays what is left on the calling thread and every thread of rayon's pool; the score.
     fn finish_here(&self) -> Score {
-        rayon::broadcast(|_| self.play(true));
+        if !self.done() {
+            rayon::broadcast(|_| self.play(true));
+        }
         self.score()
     }
 

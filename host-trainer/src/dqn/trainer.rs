@@ -499,8 +499,8 @@ impl Trainer {
             Self { timing: RoundTiming::default(), judge, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
         if let Some(candidate) = &trainer.run.judging {
-            let c = &trainer.spec.config;
-            trainer.judge.start(candidate.weights.clone(), c.select_starts_per_segment, selection_seed(c.seed))?;
+            let weights = candidate.weights.clone();
+            trainer.start_judging(weights)?;
         }
         Ok(trainer)
     }
@@ -705,10 +705,16 @@ impl Trainer {
             None => (JudgedNetwork::Latest, latest),
         };
         let weights = network.encode().map_err(TrainError::Export)?;
-        self.judge.start(weights.clone(), c.select_starts_per_segment, selection_seed(c.seed))?;
+        self.start_judging(weights.clone())?;
         let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN };
         self.run.judging = Some(Candidate { record, weights });
         Ok(())
+    }
+
+    /// Starts the background judgement of `weights` on the selection starts.
+    fn start_judging(&mut self, weights: Vec<u8>) -> Result<(), TrainError> {
+        let c = &self.spec.config;
+        self.judge.start(weights, c.select_starts_per_segment, selection_seed(c.seed))
     }
 
     /// Records the background judgement's verdict once it is in (`finish`: training stops
