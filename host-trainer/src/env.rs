@@ -10,7 +10,7 @@ use policy_core::{Action, OBS_LEN, Observation, TrackCommand};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier3d::math::Vector;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::randomize::{Draw, RandomizeError, standard_normal};
 use crate::scenario::{Scenario, ScenarioError};
@@ -19,7 +19,7 @@ use crate::sim::motor::SprocketVelocities;
 use crate::sim::{RobotState, SimWorld, SpherePlacement};
 
 /// The paper's ranges of the sphere's lateral entry point p, in fractions of W.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Segment {
     D1,
     D2,

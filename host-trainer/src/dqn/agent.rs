@@ -120,6 +120,13 @@ impl Agent {
         self.target = self.online.valid();
     }
 
+    /// Polyak target after `updates` updates at `tau` each: the target moves towards the online
+    /// network by `1 - (1 - tau)^updates`.
+    pub fn soft_sync_target(&mut self, tau: f32, updates: u64) {
+        let step = 1.0 - (1.0 - tau as f64).powf(updates as f64);
+        self.target = self.target.blended(&self.online.valid(), step as f32);
+    }
+
     /// The online network as policy-core's f32 network (what acting and the files use).
     pub fn export(&self, stack_len: usize) -> FloatNetwork {
         self.online.export(&self.normaliser, self.symmetry, stack_len)
@@ -237,6 +244,26 @@ mod tests {
         next_q_online[4] = 9.0;
         let t = td_targets(&[1.0], &[0.5], &next_q_target, Some(&next_q_online));
         assert!((t[0] - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_soft_sync_moves_the_target_towards_the_online_network_by_the_compounded_step() {
+        let config = DqnConfig { hidden_layers: vec![8], ..DqnConfig::default() };
+        let d_in = policy_core::STACK_LEN * policy_core::OBS_LEN;
+        let mut agent = Agent::new(&config, d_in, Normaliser::physical(policy_core::STACK_LEN), 3);
+        agent.online = QNetwork::seeded(d_in, &config.hidden_layers, &agent.device, 4);
+        let params = |layers: Vec<DenseLayer>| -> Vec<f32> { layers.into_iter().flat_map(|l| l.weights.into_iter().chain(l.bias)).collect() };
+        let (target, online) = (params(agent.target.dense_layers()), params(agent.online.dense_layers()));
+        assert!(target.iter().zip(&online).any(|(t, o)| t != o), "two draws differ");
+        agent.soft_sync_target(0.25, 0);
+        assert_eq!(params(agent.target.dense_layers()), target, "no updates, no move");
+        // Two updates at 0.25 each: 1 - 0.75^2 of the way.
+        agent.soft_sync_target(0.25, 2);
+        for ((moved, t), o) in params(agent.target.dense_layers()).iter().zip(&target).zip(&online) {
+            assert!((moved - (t + 0.4375 * (o - t))).abs() < 1e-6);
+        }
+        agent.soft_sync_target(1.0, 1);
+        assert_eq!(params(agent.target.dense_layers()), online, "tau 1 copies");
     }
 
     #[test]

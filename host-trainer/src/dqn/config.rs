@@ -57,6 +57,10 @@ pub struct DqnConfig {
     pub epsilon_decay_episodes: u64,
     /// C: the target network copies the online network every C finished episodes.
     pub target_sync_episodes: u64,
+    /// Instead of that copy (when > 0): after every update the target moves towards the online
+    /// network by this fraction (a Polyak target lagging about 1 / tau updates), applied once per
+    /// round for that round's updates.
+    pub target_update_tau: f32,
     pub loss: LossKind,
     pub huber_delta: f32,
     /// Double DQN: the online network picks the next action, the target network values it.
@@ -144,6 +148,7 @@ impl Default for DqnConfig {
             epsilon_end: 0.05,
             epsilon_decay_episodes: 1800,
             target_sync_episodes: 20,
+            target_update_tau: 0.0,
             loss: LossKind::Huber,
             huber_delta: 1.0,
             double_dqn: true,
@@ -299,6 +304,9 @@ impl DqnConfig {
         }
         if !(-1.0..=1.0).contains(&self.went_around_reward) {
             return fail("went_around_reward", &self.went_around_reward, "must lie in [-1, 1] (multiples of R_T)");
+        }
+        if !(0.0..=1.0).contains(&self.target_update_tau) {
+            return fail("target_update_tau", &self.target_update_tau, "must lie in [0, 1] (0: copy every target_sync_episodes)");
         }
         if !(0.0..=1.0).contains(&self.gamma) {
             return fail("gamma", &self.gamma, "must lie in [0, 1]");
@@ -461,6 +469,7 @@ mod tests {
             (DqnConfig { nominal_episode_fraction: 1.5, ..DqnConfig::default() }, "nominal_episode_fraction"),
             (DqnConfig { finalists: 0, ..DqnConfig::default() }, "finalists"),
             (DqnConfig { final_starts_per_segment: 0, ..DqnConfig::default() }, "final_starts_per_segment"),
+            (DqnConfig { target_update_tau: -0.1, ..DqnConfig::default() }, "target_update_tau"),
         ] {
             assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: n, .. }) if n == name), "{name}");
         }

@@ -14,18 +14,34 @@ use std::sync::{Arc, OnceLock};
 
 use policy_core::Network;
 
+use super::metrics::{JudgedWorld, SegmentRate};
 use super::trainer::TrainError;
 use crate::env::{Env, Segment, Start};
 use crate::episodes::{episode_seed, run_episode};
 use crate::scenario::Scenario;
 use crate::trained::TrainedController;
 
-/// How a network did on held-out starts: the fraction that succeeded in its worst segment, and
-/// over all segments.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// How a network did on held-out starts: the fraction that succeeded in its worst segment, over
+/// all segments, and in each world's each segment.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Score {
     pub worst_segment: f32,
     pub all_segments: f32,
+    pub rates: Vec<SegmentRate>,
+}
+
+impl Score {
+    /// The worst and the mean of `rates`.
+    pub fn from_rates(rates: Vec<SegmentRate>) -> Self {
+        let worst_segment = rates.iter().map(|r| r.rate).fold(1.0, f32::min);
+        let all_segments = rates.iter().map(|r| r.rate).sum::<f32>() / rates.len().max(1) as f32;
+        Self { worst_segment, all_segments, rates }
+    }
+
+    /// The segment the worst rate was measured in (the first of equals).
+    pub fn worst(&self) -> Option<&SegmentRate> {
+        self.rates.iter().find(|r| r.rate == self.worst_segment)
+    }
 }
 
 /// The worlds and segments networks are judged in.
@@ -46,6 +62,11 @@ impl Judge {
             Env::new(world.clone())?;
         }
         Ok(Self { worlds, segments: segments.to_vec() })
+    }
+
+    /// What the `world`-th world of the judgement is.
+    fn world_kind(&self, world: usize) -> JudgedWorld {
+        if world == 0 { JudgedWorld::Training } else { JudgedWorld::Nominal }
     }
 
     /// Greedy episodes of the policy file `weights` on `starts_per_segment` held-out starts per
@@ -122,12 +143,17 @@ impl Judgement {
 
     fn score(&self) -> Score {
         let per_rate = self.starts_per_segment.max(1) as usize;
-        let rates: Vec<f32> = self
+        let rates = self
             .succeeded
             .chunks(per_rate)
-            .map(|chunk| chunk.iter().filter(|s| *s.get().expect("every job played")).count() as f32 / self.starts_per_segment as f32)
+            .zip(self.jobs.chunks(per_rate))
+            .map(|(chunk, jobs)| {
+                let (world, segment, _) = jobs[0];
+                let rate = chunk.iter().filter(|s| *s.get().expect("every job played")).count() as f32 / self.starts_per_segment as f32;
+                SegmentRate { world: self.judge.world_kind(world), segment, rate }
+            })
             .collect();
-        Score { worst_segment: rates.iter().copied().fold(1.0, f32::min), all_segments: rates.iter().sum::<f32>() / rates.len().max(1) as f32 }
+        Score::from_rates(rates)
     }
 }
 
@@ -214,14 +240,14 @@ mod tests {
         let factory = |_: Segment, _: u64| -> Box<dyn Controller + '_> { Box::new(TrainedController::new(network.clone()).unwrap()) };
         let randomized = Scenario::randomized();
         let mut rates = Vec::new();
-        for (world, must_go_over) in [(randomized.clone(), false), (randomized.nominal(), true)] {
+        for (world, kind, must_go_over) in [(randomized.clone(), JudgedWorld::Training, false), (randomized.nominal(), JudgedWorld::Nominal, true)] {
             let outcomes = run_episodes(&world, &[Segment::D1, Segment::D3], starts, seed, &factory).unwrap();
             for segment in [Segment::D1, Segment::D3] {
                 let ok = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && (o.went_over || !must_go_over)).count();
-                rates.push(ok as f32 / starts as f32);
+                rates.push(SegmentRate { world: kind, segment, rate: ok as f32 / starts as f32 });
             }
         }
-        Score { worst_segment: rates.iter().copied().fold(1.0, f32::min), all_segments: rates.iter().sum::<f32>() / 4.0 }
+        Score::from_rates(rates)
     }
 
     #[test]
@@ -233,7 +259,7 @@ mod tests {
         assert!(background.verdict(true).is_none(), "nothing asked, nothing to read");
         // Read at once: the trainer's threads finish what the background has not.
         background.start(weights.clone(), 4, 11).unwrap();
-        assert_eq!(background.verdict(true), Some(expected));
+        assert_eq!(background.verdict(true), Some(expected.clone()));
         assert!(background.verdict(true).is_none(), "a verdict is read once");
         // Left to the background until it is done.
         background.start(weights.clone(), 4, 11).unwrap();

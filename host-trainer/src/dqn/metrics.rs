@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::env::Segment;
+
 /// Window of the moving average in the plot and the progress bar (the paper's 100 episodes).
 pub const MOVING_AVERAGE_EPISODES: usize = 100;
 /// The paper clips Fig. 4's reward axis to this range for readability.
@@ -37,10 +39,15 @@ pub struct SelectionRecord {
     pub episode: u64,
     pub env_steps: u64,
     pub network: JudgedNetwork,
-    /// Fraction of starts that reached the goal by going over, in the worst segment.
+    /// Fraction of starts that succeeded (training worlds: reached the goal; nominal: went
+    /// over too) in the worst segment, and over all of them.
     pub worst_segment: f32,
     pub all_segments: f32,
+    /// Each world's each segment: which one was the worst, and how the others did.
+    #[serde(default)]
+    pub rates: Vec<SegmentRate>,
 }
+
 
 /// Which network of an episode a selection judged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -50,6 +57,33 @@ pub enum JudgedNetwork {
     Latest,
     /// The Polyak average of the recent online weights (`weight_average_steps`).
     Average,
+}
+
+/// The fraction of one segment's held-out starts that succeeded in one world.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SegmentRate {
+    pub world: JudgedWorld,
+    pub segment: Segment,
+    pub rate: f32,
+}
+
+impl std::fmt::Display for SegmentRate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let world = match self.world {
+            JudgedWorld::Training => "training",
+            JudgedWorld::Nominal => "nominal",
+        };
+        write!(f, "{world} {}", self.segment.name())
+    }
+}
+
+/// The worlds a judgement plays: the training scenario (where reaching the goal counts) and its
+/// nominal world (where the robot must also have gone over the sphere).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JudgedWorld {
+    Training,
+    Nominal,
 }
 
 /// The per-episode table in a run's folder.

@@ -48,6 +48,21 @@ impl QNetwork {
         Self { layers }
     }
 
+    /// This network moved towards `towards` by `step` (0: unchanged, 1: a copy of it).
+    pub fn blended(&self, towards: &QNetwork, step: f32) -> QNetwork {
+        let mix = |a: Tensor<1>, b: Tensor<1>| a.mul_scalar(1.0 - step).add(b.mul_scalar(step));
+        let layers = self
+            .layers
+            .iter()
+            .zip(&towards.layers)
+            .map(|(a, b)| Linear {
+                weight: Param::from_tensor(a.weight.val().mul_scalar(1.0 - step).add(b.weight.val().mul_scalar(step))),
+                bias: a.bias.as_ref().zip(b.bias.as_ref()).map(|(x, y)| Param::from_tensor(mix(x.val(), y.val()))),
+            })
+            .collect();
+        Self { layers }
+    }
+
     pub fn d_in(&self) -> usize {
         self.layers[0].weight.dims()[0]
     }

@@ -14,8 +14,8 @@
 //! - learn, `updates_per_env_step` times per step: sample a batch (`ReplayBuffer::sample_into`),
 //!   TD targets from the target network, double DQN optional (`agent::td_targets`), the Huber
 //!   or MSE loss and one Adam step ([`Agent::update`]);
-//! - sync: the target network copies the online one every `target_sync_episodes`
-//!   ([`Trainer::run`]); every `select_every_episodes` the Polyak average of the recent weights
+//! - sync: the target network copies the online one every `target_sync_episodes`, or follows it
+//!   by `target_update_tau` per update ([`Trainer::run`]); every `select_every_episodes` the Polyak average of the recent weights
 //!   (`average.rs`; without one, the greedy network) is judged on held-out starts and the best
 //!   `finalists` kept (`Trainer::select`, judged in the background by `judge.rs` while the rounds
 //!   go on); at the end they are judged again on more, fresh starts and the best is exported
@@ -112,6 +112,17 @@ pub struct Candidate {
 /// Better is larger: the worst segment, then all segments, then the later network.
 fn rank(record: &SelectionRecord) -> (f32, f32, u64) {
     (record.worst_segment, record.all_segments, record.episode)
+}
+
+/// `record` with `score`'s figures.
+fn scored(record: &SelectionRecord, score: Score) -> SelectionRecord {
+    SelectionRecord { worst_segment: score.worst_segment, all_segments: score.all_segments, rates: score.rates, ..record.clone() }
+}
+
+/// "worst segment 26.7% (nominal D2), all 78.0%".
+fn describe(score: &Score) -> String {
+    let worst = score.worst().map_or_else(String::new, |w| format!(" ({w})"));
+    format!("worst segment {:.1}%{worst}, all {:.1}%", score.worst_segment * 100.0, score.all_segments * 100.0)
 }
 
 fn by_rank(a: &SelectionRecord, b: &SelectionRecord) -> std::cmp::Ordering {
@@ -548,11 +559,13 @@ impl Trainer {
         let c = self.spec.config.clone();
         let stop_at = stop_after.map_or(u64::MAX, |n| self.run.episode + n);
         while !self.all_done() && self.run.episode < stop_at {
-            let before = self.run.episode;
+            let (before, updates_before) = (self.run.episode, self.agent.updates());
             self.round(&c, wall_before, &started)?;
             self.take_verdict(false);
             let e = self.run.episode;
-            if crossed(before, e, c.target_sync_episodes) {
+            if c.target_update_tau > 0.0 {
+                self.agent.soft_sync_target(c.target_update_tau, self.agent.updates() - updates_before);
+            } else if crossed(before, e, c.target_sync_episodes) {
                 self.agent.sync_target();
             }
             if crossed(before, e, c.select_every_episodes) && self.run.normaliser.is_some() {
@@ -706,7 +719,7 @@ impl Trainer {
         };
         let weights = network.encode().map_err(TrainError::Export)?;
         self.start_judging(weights.clone())?;
-        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN };
+        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN, rates: Vec::new() };
         self.run.judging = Some(Candidate { record, weights });
         Ok(())
     }
@@ -722,25 +735,18 @@ impl Trainer {
     /// networks seen so far.
     fn take_verdict(&mut self, finish: bool) {
         let waiting = Instant::now();
-        let Some(Score { worst_segment, all_segments }) = self.judge.verdict(finish) else { return };
+        let Some(score) = self.judge.verdict(finish) else { return };
         self.timing.judge_wait_s += waiting.elapsed().as_secs_f64();
         let mut candidate = self.run.judging.take().expect("a verdict answers the network being judged");
-        candidate.record.worst_segment = worst_segment;
-        candidate.record.all_segments = all_segments;
-        let record = candidate.record.clone();
-        self.run.selections.push(record.clone());
+        let line = format!("episode {}: greedy selection ({:?}), {}", candidate.record.episode, candidate.record.network, describe(&score));
+        candidate.record = scored(&candidate.record, score);
+        self.run.selections.push(candidate.record.clone());
         self.run.candidates.push(candidate);
         self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
         self.run.candidates.truncate(self.spec.config.finalists);
         self.run.finals.clear();
         let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
-        self.log(&format!(
-            "episode {}: greedy selection ({:?}), worst segment {:.1}%, all {:.1}% (best worst segment {best:.1}%)",
-            record.episode,
-            record.network,
-            worst_segment * 100.0,
-            all_segments * 100.0
-        ));
+        self.log(&format!("{line} (best worst segment {best:.1}%)"));
     }
 
     /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts.
@@ -749,16 +755,15 @@ impl Trainer {
         let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
         let mut finals = Vec::with_capacity(self.run.candidates.len());
         for candidate in &self.run.candidates {
-            let Score { worst_segment, all_segments } = self.judge.judge().score(&candidate.weights, c.final_starts_per_segment, seed)?;
-            let record = SelectionRecord { worst_segment, all_segments, ..candidate.record.clone() };
+            let score = self.judge.judge().score(&candidate.weights, c.final_starts_per_segment, seed)?;
             self.log(&format!(
-                "final judgement: episode {} ({:?}), worst segment {:.1}%, all {:.1}% on {} starts per segment",
-                record.episode,
-                record.network,
-                worst_segment * 100.0,
-                all_segments * 100.0,
+                "final judgement: episode {} ({:?}), {} on {} starts per segment",
+                candidate.record.episode,
+                candidate.record.network,
+                describe(&score),
                 c.final_starts_per_segment
             ));
+            let record = scored(&candidate.record, score);
             finals.push(record);
         }
         self.run.finals = finals;
