@@ -21,26 +21,26 @@ use crate::episodes::{episode_seed, run_episode};
 use crate::scenario::Scenario;
 use crate::trained::TrainedController;
 
-/// How a network did on held-out starts: the fraction that succeeded in its worst segment, over
-/// all segments, and in each world's each segment.
+/// How a network did on held-out starts: the fraction that succeeded in each world's each
+/// segment, and from them the worst segment's and the mean.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Score {
-    pub worst_segment: f32,
-    pub all_segments: f32,
     pub rates: Vec<SegmentRate>,
 }
 
 impl Score {
-    /// The worst and the mean of `rates`.
-    pub fn from_rates(rates: Vec<SegmentRate>) -> Self {
-        let worst_segment = rates.iter().map(|r| r.rate).fold(1.0, f32::min);
-        let all_segments = rates.iter().map(|r| r.rate).sum::<f32>() / rates.len().max(1) as f32;
-        Self { worst_segment, all_segments, rates }
+    pub fn worst_segment(&self) -> f32 {
+        self.rates.iter().map(|r| r.rate).fold(1.0, f32::min)
+    }
+
+    pub fn all_segments(&self) -> f32 {
+        self.rates.iter().map(|r| r.rate).sum::<f32>() / self.rates.len().max(1) as f32
     }
 
     /// The segment the worst rate was measured in (the first of equals).
     pub fn worst(&self) -> Option<&SegmentRate> {
-        self.rates.iter().find(|r| r.rate == self.worst_segment)
+        let worst = self.worst_segment();
+        self.rates.iter().find(|r| r.rate == worst)
     }
 }
 
@@ -153,7 +153,7 @@ impl Judgement {
                 SegmentRate { world: self.judge.world_kind(world), segment, rate }
             })
             .collect();
-        Score::from_rates(rates)
+        Score { rates }
     }
 }
 
@@ -247,7 +247,7 @@ mod tests {
                 rates.push(SegmentRate { world: kind, segment, rate: ok as f32 / starts as f32 });
             }
         }
-        Score::from_rates(rates)
+        Score { rates }
     }
 
     #[test]

@@ -48,7 +48,6 @@ pub struct SelectionRecord {
     pub rates: Vec<SegmentRate>,
 }
 
-
 /// Which network of an episode a selection judged.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]

@@ -50,14 +50,13 @@ impl QNetwork {
 
     /// This network moved towards `towards` by `step` (0: unchanged, 1: a copy of it).
     pub fn blended(&self, towards: &QNetwork, step: f32) -> QNetwork {
-        let mix = |a: Tensor<1>, b: Tensor<1>| a.mul_scalar(1.0 - step).add(b.mul_scalar(step));
         let layers = self
             .layers
             .iter()
             .zip(&towards.layers)
             .map(|(a, b)| Linear {
-                weight: Param::from_tensor(a.weight.val().mul_scalar(1.0 - step).add(b.weight.val().mul_scalar(step))),
-                bias: a.bias.as_ref().zip(b.bias.as_ref()).map(|(x, y)| Param::from_tensor(mix(x.val(), y.val()))),
+                weight: Param::from_tensor(mix(a.weight.val(), b.weight.val(), step)),
+                bias: a.bias.as_ref().zip(b.bias.as_ref()).map(|(x, y)| Param::from_tensor(mix(x.val(), y.val(), step))),
             })
             .collect();
         Self { layers }
@@ -105,6 +104,11 @@ impl QNetwork {
             layers: self.dense_layers(),
         }
     }
+}
+
+/// `a + step * (b - a)`, as `(1 - step) a + step b`.
+fn mix<const D: usize>(a: Tensor<D>, b: Tensor<D>, step: f32) -> Tensor<D> {
+    a.mul_scalar(1.0 - step).add(b.mul_scalar(step))
 }
 
 /// A tensor's values in row-major order.

@@ -15,11 +15,11 @@
 //!   TD targets from the target network, double DQN optional (`agent::td_targets`), the Huber
 //!   or MSE loss and one Adam step ([`Agent::update`]);
 //! - sync: the target network copies the online one every `target_sync_episodes`, or follows it
-//!   by `target_update_tau` per update ([`Trainer::run`]); every `select_every_episodes` the Polyak average of the recent weights
-//!   (`average.rs`; without one, the greedy network) is judged on held-out starts and the best
-//!   `finalists` kept (`Trainer::select`, judged in the background by `judge.rs` while the rounds
-//!   go on); at the end they are judged again on more, fresh starts and the best is exported
-//!   (`Trainer::judge_finalists`).
+//!   by `target_update_tau` per update ([`Trainer::run`]); every `select_every_episodes` the
+//!   Polyak average of the recent weights (`average.rs`; without one, the greedy network) is
+//!   judged on held-out starts and the best `finalists` kept (`Trainer::select`, judged in the
+//!   background by `judge.rs` while the rounds go on); at the end they are judged again on more,
+//!   fresh starts and the best is exported (`Trainer::judge_finalists`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -116,13 +116,13 @@ fn rank(record: &SelectionRecord) -> (f32, f32, u64) {
 
 /// `record` with `score`'s figures.
 fn scored(record: &SelectionRecord, score: Score) -> SelectionRecord {
-    SelectionRecord { worst_segment: score.worst_segment, all_segments: score.all_segments, rates: score.rates, ..record.clone() }
+    SelectionRecord { worst_segment: score.worst_segment(), all_segments: score.all_segments(), rates: score.rates, ..record.clone() }
 }
 
 /// "worst segment 26.7% (nominal D2), all 78.0%".
 fn describe(score: &Score) -> String {
     let worst = score.worst().map_or_else(String::new, |w| format!(" ({w})"));
-    format!("worst segment {:.1}%{worst}, all {:.1}%", score.worst_segment * 100.0, score.all_segments * 100.0)
+    format!("worst segment {:.1}%{worst}, all {:.1}%", score.worst_segment() * 100.0, score.all_segments() * 100.0)
 }
 
 fn by_rank(a: &SelectionRecord, b: &SelectionRecord) -> std::cmp::Ordering {
@@ -763,8 +763,7 @@ impl Trainer {
                 describe(&score),
                 c.final_starts_per_segment
             ));
-            let record = scored(&candidate.record, score);
-            finals.push(record);
+            finals.push(scored(&candidate.record, score));
         }
         self.run.finals = finals;
         Ok(())
