@@ -135,8 +135,9 @@ pub struct Info {
     pub time_s: f32,
     /// `Some` once the episode is over.
     pub end: Option<EndReason>,
-    /// The sphere's centre is outside the robot's footprint and left it last through the rear
-    /// edge: the robot went over it. Going round it, or not having passed it, is `false`.
+    /// The robot went over the sphere: its centre is under the robot's footprint behind the
+    /// centre of mass, or left the footprint last through the rear edge. Going round it, or not
+    /// having passed it, is `false`.
     pub went_over: bool,
     pub sphere_position_m: [f32; 3],
     pub robot: RobotPose,
@@ -175,19 +176,25 @@ enum Edge {
     Right,
 }
 
-/// Follows the sphere's centre in and out of the robot's footprint (track length by full width).
+/// Follows the sphere's centre in and out of the robot's footprint (track length by full width),
+/// and whether the robot's centre of mass has passed over it.
 #[derive(Debug, Clone, Copy)]
 struct FootprintTracker {
     half_length_m: f32,
     half_width_m: f32,
+    /// The centre of mass along the robot [m, robot frame]: past the sphere, the robot is over it.
+    com_x_m: f32,
     inside: bool,
+    /// The sphere's centre is behind the centre of mass.
+    behind_com: bool,
     last_exit: Option<Edge>,
 }
 
 impl FootprintTracker {
-    fn new(half_length_m: f32, half_width_m: f32, sphere_in_robot_m: Vector) -> Self {
-        let mut t = Self { half_length_m, half_width_m, inside: false, last_exit: None };
+    fn new(half_length_m: f32, half_width_m: f32, com_x_m: f32, sphere_in_robot_m: Vector) -> Self {
+        let mut t = Self { half_length_m, half_width_m, com_x_m, inside: false, behind_com: false, last_exit: None };
         t.inside = t.contains(sphere_in_robot_m);
+        t.behind_com = sphere_in_robot_m.x < com_x_m;
         t
     }
 
@@ -208,10 +215,14 @@ impl FootprintTracker {
             self.last_exit = excess.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)).map(|e| e.0);
         }
         self.inside = inside;
+        self.behind_com = p.x < self.com_x_m;
     }
 
+    /// Under the footprint and behind the centre of mass (the robot's weight has passed over the
+    /// sphere: an episode can end at the goal line before the sphere is out behind the tracks), or
+    /// out through the rear edge. Beside the robot, or out through a side, is going round it.
     fn went_over(&self) -> bool {
-        !self.inside && self.last_exit == Some(Edge::Rear)
+        if self.inside { self.behind_com } else { self.last_exit == Some(Edge::Rear) }
     }
 }
 
@@ -493,6 +504,7 @@ fn footprint_of(scenario: &Scenario, world: &SimWorld) -> FootprintTracker {
     FootprintTracker::new(
         scenario.robot.track_length_m / 2.0,
         scenario.robot.total_width_m() / 2.0,
+        scenario.robot.com_x_m,
         robot.to_robot_frame(world.sphere_position_m()),
     )
 }
@@ -589,14 +601,18 @@ mod tests {
 
     #[test]
     fn footprint_exit_edges() {
-        let mut t = FootprintTracker::new(0.2, 0.11, Vector::new(0.15, 0.0, 0.0));
+        let mut t = FootprintTracker::new(0.2, 0.11, -0.005, Vector::new(0.15, 0.0, 0.0));
         t.update(Vector::new(0.0, 0.0, 0.0));
-        assert!(!t.went_over());
+        assert!(!t.went_over(), "under the robot, ahead of the centre of mass");
+        t.update(Vector::new(-0.18, 0.0, 0.0));
+        assert!(t.went_over(), "under the rear half: the centre of mass has passed over it");
         t.update(Vector::new(-0.21, 0.0, 0.0));
         assert!(t.went_over(), "left through the rear");
-        t.update(Vector::new(-0.1, 0.0, 0.0));
-        assert!(!t.went_over(), "back under the robot");
+        t.update(Vector::new(0.1, 0.0, 0.0));
+        assert!(!t.went_over(), "back under the front half: the robot slid back");
         t.update(Vector::new(-0.1, 0.12, 0.0));
         assert!(!t.went_over(), "left through the side: around, not over");
+        t.update(Vector::new(-0.25, 0.12, 0.0));
+        assert!(!t.went_over(), "behind the robot after going round it");
     }
 }

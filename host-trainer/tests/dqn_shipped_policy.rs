@@ -7,11 +7,13 @@
 //! - each single-parameter extreme of the randomised ranges, 40 starts per segment.
 
 use host_trainer::baseline::Baseline;
+use host_trainer::controller::Controller;
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::episodes::{EvalReport, episode_seed, run_episode, run_episodes};
 use host_trainer::robustness;
 use host_trainer::scenario::Scenario;
 use host_trainer::trained::{PolicyFile, default_policy_path};
+use policy_core::Action;
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -159,3 +161,88 @@ const ASSERTED_RANDOMIZED_REACHED: f64 = 0.78;
 const ASSERTED_EXTREMES_HELD: usize = 31;
 const ASSERTED_INT8_MAX_POINTS: f64 = 3.5;
 const ASSERTED_INT8_AGREEMENT: f64 = 0.985;
+
+/// Control steps the robot drives straight on past the goal line in the drive-on check (5 s:
+/// the sphere rolls forward under a moving robot, so it falls behind at about half the belt speed).
+const DRIVE_ON_STEPS: u32 = 50;
+
+/// How a start that reached the goal line looked there, and after driving straight on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum AtGoal {
+    /// Counted as gone over, the sphere already out behind the tracks.
+    OverAndOut,
+    /// Counted as gone over with the sphere still under the footprint, behind the centre of mass;
+    /// `true` when it then left through the rear.
+    OverStillUnder(bool),
+    /// Not counted as gone over; `true` when driving on took the robot over it after all.
+    NotOver(bool),
+}
+
+/// The shipped policy plays to the real goal line of a world whose line is moved on, then drives
+/// straight on.
+fn drive_on(scenario: &Scenario, policy: &PolicyFile, segment: Segment, seed: u64) -> Option<AtGoal> {
+    let goal_x_m = scenario.task.goal_x_m;
+    let mut far = scenario.clone();
+    far.task.goal_x_m = goal_x_m + 1.0;
+    far.task.max_steps += DRIVE_ON_STEPS;
+    let mut env = Env::new(far).unwrap();
+    let mut controller = policy.controller();
+    controller.reset();
+    let mut observation = env.reset(seed, Start::Segment(segment));
+    let at_goal = loop {
+        let result = env.step(controller.act(&observation));
+        if result.done || result.info.step > scenario.task.max_steps {
+            return None;
+        }
+        if result.info.robot.position_m[0] >= goal_x_m {
+            break result.info;
+        }
+        observation = result.observation;
+    };
+    let robot = &scenario.robot;
+    let under_footprint = |env: &Env| {
+        let p = env.robot_state().to_robot_frame(env.world().sphere_position_m());
+        p.x.abs() <= robot.track_length_m / 2.0 && p.y.abs() <= robot.total_width_m() / 2.0
+    };
+    let under_at_goal = under_footprint(&env);
+    for _ in 0..DRIVE_ON_STEPS {
+        if env.step(Action::Forward).done {
+            break;
+        }
+    }
+    let over_and_out = env.info().went_over && !under_footprint(&env);
+    Some(match (at_goal.went_over, under_at_goal) {
+        (true, false) => AtGoal::OverAndOut,
+        (true, true) => AtGoal::OverStillUnder(over_and_out),
+        (false, _) => AtGoal::NotOver(over_and_out),
+    })
+}
+
+/// "Went over" counts a sphere still under the robot's rear half when the episode ends at the
+/// goal line. Checked here by physics: every such start of the shipped policy, driven straight on,
+/// leaves the sphere behind through the rear edge. Counts go to target/reports/went_over.json.
+#[test]
+fn a_sphere_gone_over_at_the_goal_leaves_through_the_rear() {
+    let policy = PolicyFile::load(&default_policy_path(false)).unwrap();
+    let mut report = serde_json::Map::new();
+    for (world, scenario, starts) in [("nominal", Scenario::default(), NOMINAL_STARTS / 4), ("randomized", Scenario::randomized(), RANDOMIZED_STARTS / 2)] {
+        let jobs: Vec<(Segment, u32)> = Segment::ALL.iter().flat_map(|&s| (0..starts).map(move |e| (s, e))).collect();
+        let looks: Vec<AtGoal> = jobs.par_iter().filter_map(|&(segment, e)| drive_on(&scenario, &policy, segment, episode_seed(EVAL_SEED, segment, e))).collect();
+        let count = |wanted: AtGoal| looks.iter().filter(|&&l| l == wanted).count();
+        let counts = json!({
+            "starts": jobs.len(),
+            "reached_goal": looks.len(),
+            "over_sphere_out_behind": count(AtGoal::OverAndOut),
+            "over_sphere_still_under": count(AtGoal::OverStillUnder(true)) + count(AtGoal::OverStillUnder(false)),
+            "over_sphere_still_under_then_out_behind": count(AtGoal::OverStillUnder(true)),
+            "not_over": count(AtGoal::NotOver(true)) + count(AtGoal::NotOver(false)),
+            "not_over_then_over_when_driven_on": count(AtGoal::NotOver(true)),
+            "drive_on_steps": DRIVE_ON_STEPS,
+        });
+        println!("{world}: {counts}");
+        assert!(count(AtGoal::OverStillUnder(true)) > 0, "{world}: no start ends with the sphere under the robot's rear half; the check checks nothing: {counts}");
+        assert_eq!(count(AtGoal::OverStillUnder(false)), 0, "{world}: a sphere counted as gone over stayed under the robot when it drove on: {counts}");
+        report.insert(world.into(), counts);
+    }
+    reports::write("went_over", &serde_json::Value::Object(report)).unwrap();
+}
