@@ -150,15 +150,14 @@ fn summary(report: &EvalReport) -> serde_json::Value {
 }
 
 /// Floors asserted in CI, below the shipped policy's measured figures by about the noise of their
-/// sample sizes (policies/README.md, baseline x86-64 build: nominal reached >= 93.5% and went over
-/// >= 78% in every segment, randomised reached >= 86%, 34 of 36 extremes held, int8 within 1.5
-/// points of f32 on the nominal world and the same action on 98.86% of the states). At 40 starts
-/// an extreme's worst segment moves by a start or two between builds whose physics differs in the
-/// last bits.
-const ASSERTED_NOMINAL_REACHED: f64 = 0.90;
-const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.72;
-const ASSERTED_RANDOMIZED_REACHED: f64 = 0.78;
-const ASSERTED_EXTREMES_HELD: usize = 31;
+/// sample sizes (policies/README.md, baseline x86-64 build: nominal reached and went over 100% in
+/// every segment, randomised reached >= 88%, 34 of 36 extremes held, int8 within 2 points of f32).
+/// At 40 starts an extreme's worst segment moves by a start or two between builds whose physics
+/// differs in the last bits.
+const ASSERTED_NOMINAL_REACHED: f64 = 0.96;
+const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.96;
+const ASSERTED_RANDOMIZED_REACHED: f64 = 0.84;
+const ASSERTED_EXTREMES_HELD: usize = 32;
 const ASSERTED_INT8_MAX_POINTS: f64 = 3.5;
 const ASSERTED_INT8_AGREEMENT: f64 = 0.985;
 
