@@ -184,27 +184,27 @@ struct FootprintTracker {
     half_width_m: f32,
     /// The centre of mass along the robot [m, robot frame]: past the sphere, the robot is over it.
     com_x_m: f32,
-    inside: bool,
-    /// The sphere's centre is behind the centre of mass.
-    behind_com: bool,
+    /// The sphere's centre in the robot frame at the last update.
+    sphere_m: Vector,
     last_exit: Option<Edge>,
 }
 
 impl FootprintTracker {
     fn new(half_length_m: f32, half_width_m: f32, com_x_m: f32, sphere_in_robot_m: Vector) -> Self {
-        let mut t = Self { half_length_m, half_width_m, com_x_m, inside: false, behind_com: false, last_exit: None };
-        t.inside = t.contains(sphere_in_robot_m);
-        t.behind_com = sphere_in_robot_m.x < com_x_m;
-        t
+        Self { half_length_m, half_width_m, com_x_m, sphere_m: sphere_in_robot_m, last_exit: None }
     }
 
     fn contains(&self, p: Vector) -> bool {
         p.x.abs() <= self.half_length_m && p.y.abs() <= self.half_width_m
     }
 
+    /// The sphere's centre is under the footprint.
+    fn inside(&self) -> bool {
+        self.contains(self.sphere_m)
+    }
+
     fn update(&mut self, p: Vector) {
-        let inside = self.contains(p);
-        if self.inside && !inside {
+        if self.inside() && !self.contains(p) {
             // Crossed where it is farthest out: at a corner the larger excess names the edge.
             let excess = [
                 (Edge::Front, p.x - self.half_length_m),
@@ -214,15 +214,14 @@ impl FootprintTracker {
             ];
             self.last_exit = excess.into_iter().max_by(|a, b| a.1.total_cmp(&b.1)).map(|e| e.0);
         }
-        self.inside = inside;
-        self.behind_com = p.x < self.com_x_m;
+        self.sphere_m = p;
     }
 
     /// Under the footprint and behind the centre of mass (the robot's weight has passed over the
     /// sphere: an episode can end at the goal line before the sphere is out behind the tracks), or
     /// out through the rear edge. Beside the robot, or out through a side, is going round it.
     fn went_over(&self) -> bool {
-        if self.inside { self.behind_com } else { self.last_exit == Some(Edge::Rear) }
+        if self.inside() { self.sphere_m.x < self.com_x_m } else { self.last_exit == Some(Edge::Rear) }
     }
 }
 
@@ -435,6 +434,12 @@ impl Env {
     /// p of the current episode.
     pub fn entry_p_m(&self) -> f32 {
         self.entry_p_m
+    }
+
+    /// The sphere's centre is under the robot's footprint (track length by full width), as
+    /// [`Info::went_over`] judges it.
+    pub fn sphere_under_footprint(&self) -> bool {
+        self.footprint.inside()
     }
 
     /// The physics world, for measurements the observation does not carry.

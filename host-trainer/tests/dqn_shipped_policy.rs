@@ -198,18 +198,13 @@ fn drive_on(scenario: &Scenario, policy: &PolicyFile, segment: Segment, seed: u6
         }
         observation = result.observation;
     };
-    let robot = &scenario.robot;
-    let under_footprint = |env: &Env| {
-        let p = env.robot_state().to_robot_frame(env.world().sphere_position_m());
-        p.x.abs() <= robot.track_length_m / 2.0 && p.y.abs() <= robot.total_width_m() / 2.0
-    };
-    let under_at_goal = under_footprint(&env);
+    let under_at_goal = env.sphere_under_footprint();
     for _ in 0..DRIVE_ON_STEPS {
         if env.step(Action::Forward).done {
             break;
         }
     }
-    let over_and_out = env.info().went_over && !under_footprint(&env);
+    let over_and_out = env.info().went_over && !env.sphere_under_footprint();
     Some(match (at_goal.went_over, under_at_goal) {
         (true, false) => AtGoal::OverAndOut,
         (true, true) => AtGoal::OverStillUnder(over_and_out),
