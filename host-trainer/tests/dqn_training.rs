@@ -86,7 +86,8 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     // A selection after every round that finishes an episode: the stop below comes right after
     // one started, so its judgement is still running in the background and is resumed from the
     // checkpoint.
-    let config = || DqnConfig { select_every_episodes: 1, select_starts_per_segment: 2, finalists: 2, final_starts_per_segment: 2, ..small_config(16) };
+    // Failed worlds replayed too: the list of them is part of the checkpoint.
+    let config = || DqnConfig { select_every_episodes: 1, select_starts_per_segment: 2, finalists: 2, final_starts_per_segment: 2, failed_world_fraction: 0.5, ..small_config(16) };
     let straight_dir = scratch_dir("straight");
     let straight = Trainer::new(spec(config(), straight_dir.clone(), false)).unwrap().run(None).unwrap();
 
@@ -113,7 +114,7 @@ fn an_interrupted_run_resumes_as_the_same_run() {
 
     assert_eq!(resumed.records.len(), straight.records.len());
     for (a, b) in straight.records.iter().zip(&resumed.records) {
-        assert_eq!((a.episode, a.steps, a.episode_return, a.mean_loss, a.updates), (b.episode, b.steps, b.episode_return, b.mean_loss, b.updates));
+        assert_eq!((a.episode, a.world, a.steps, a.episode_return, a.mean_loss, a.updates), (b.episode, b.world, b.steps, b.episode_return, b.mean_loss, b.updates));
     }
     assert_eq!(resumed.network, straight.network, "same weights bit for bit");
     assert_eq!(resumed.selections, straight.selections, "the same judgements, the interrupted one included");
@@ -121,6 +122,26 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     assert!(Trainer::new(spec(DqnConfig { gamma: 0.5, ..config() }, resumed_dir.clone(), true)).is_err(), "a different config must not resume");
     let _ = std::fs::remove_dir_all(straight_dir);
     let _ = std::fs::remove_dir_all(resumed_dir);
+}
+
+/// With `failed_world_fraction`, episodes replay the world and start of an earlier training
+/// episode that had finished without going over to the goal, with fresh exploration.
+#[test]
+fn failed_worlds_are_replayed() {
+    let dir = scratch_dir("failed-worlds");
+    let config = DqnConfig { failed_world_fraction: 0.5, ..small_config(24) };
+    let records = Trainer::new(spec(config, dir.clone(), false)).unwrap().run(None).unwrap().records;
+    let replays: Vec<_> = records.iter().enumerate().filter(|(_, r)| r.world != r.episode).collect();
+    assert!(replays.len() >= 4, "{} of {} episodes replayed a failed world", replays.len(), records.len());
+    for (at, replay) in replays {
+        // The world's own episode had finished, and failed, before the replay did.
+        let own = records[..at].iter().find(|r| r.episode == replay.world);
+        let own = own.unwrap_or_else(|| panic!("episode {} replays world {}, which had not finished before it", replay.episode, replay.world));
+        assert!(!(own.reached_goal && own.went_over), "episode {} replays world {}, which was gone over", replay.episode, replay.world);
+        assert_eq!((own.segment.as_str(), own.entry_p_m), (replay.segment.as_str(), replay.entry_p_m), "the same start");
+        assert_eq!(own.world, own.episode, "a replayed world is an episode's own");
+    }
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 /// Best-network selection over two segments: each selection judges the weight average (the

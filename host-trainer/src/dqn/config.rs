@@ -88,6 +88,14 @@ pub struct DqnConfig {
     /// nominal world (every range at zero width), so the robot as built stays in the training
     /// mix once the ranges are open.
     pub nominal_episode_fraction: f32,
+    /// Curriculum: this fraction of the training episodes, drawn per episode by seed, replays the
+    /// world and start of a recent training episode that did not go over to the goal (the same
+    /// draws, fresh exploration), so the rare hard corners of the ranges (a large sphere on worn
+    /// tracks) are met as often as the policy fails them, as in prioritised level replay (Jiang
+    /// et al. 2021). A replayed world that is then gone over leaves the list. 0: off.
+    pub failed_world_fraction: f32,
+    /// The most recent failed worlds kept for that replay.
+    pub failed_worlds_kept: usize,
     /// What reaching the goal round the sphere learns, in multiples of R_T: -1 a failure (the
     /// robot must climb: the paper's setting assumes dense obstacles), 1 a success (the paper's
     /// reward does not tell the two apart), or between: going over (+R_T) ranks first, going
@@ -163,6 +171,8 @@ impl Default for DqnConfig {
             steps_per_env_per_round: 8,
             randomize_ramp_episodes: 1500,
             nominal_episode_fraction: 0.0,
+            failed_world_fraction: 0.0,
+            failed_worlds_kept: 256,
             went_around_reward: 0.25,
             bootstrap_step_limit: false,
             mirror_augment: false,
@@ -332,6 +342,7 @@ impl DqnConfig {
             ("checkpoint_every_episodes", self.checkpoint_every_episodes),
             ("select_starts_per_segment", self.select_starts_per_segment as u64),
             ("finalists", self.finalists as u64),
+            ("failed_worlds_kept", self.failed_worlds_kept as u64),
             ("final_starts_per_segment", self.final_starts_per_segment as u64),
         ];
         for (name, value) in positive {
@@ -339,8 +350,10 @@ impl DqnConfig {
                 return fail(name, &value, "must be > 0");
             }
         }
-        if !(0.0..=1.0).contains(&self.nominal_episode_fraction) {
-            return fail("nominal_episode_fraction", &self.nominal_episode_fraction, "must lie in [0, 1]");
+        for (name, fraction) in [("nominal_episode_fraction", self.nominal_episode_fraction), ("failed_world_fraction", self.failed_world_fraction)] {
+            if !(0.0..=1.0).contains(&fraction) {
+                return fail(name, &fraction, "must lie in [0, 1]");
+            }
         }
         if !(self.updates_per_env_step.is_finite() && self.updates_per_env_step >= 0.0) {
             return fail("updates_per_env_step", &self.updates_per_env_step, "must be a finite number >= 0");
@@ -467,6 +480,8 @@ mod tests {
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "init_policy", .. })));
         for (c, name) in [
             (DqnConfig { nominal_episode_fraction: 1.5, ..DqnConfig::default() }, "nominal_episode_fraction"),
+            (DqnConfig { failed_world_fraction: -0.1, ..DqnConfig::default() }, "failed_world_fraction"),
+            (DqnConfig { failed_worlds_kept: 0, ..DqnConfig::default() }, "failed_worlds_kept"),
             (DqnConfig { finalists: 0, ..DqnConfig::default() }, "finalists"),
             (DqnConfig { final_starts_per_segment: 0, ..DqnConfig::default() }, "final_starts_per_segment"),
             (DqnConfig { target_update_tau: -0.1, ..DqnConfig::default() }, "target_update_tau"),

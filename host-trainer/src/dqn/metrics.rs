@@ -16,6 +16,9 @@ const PLOT_REWARD_RANGE: (f64, f64) = (-200.0, 200.0);
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeRecord {
     pub episode: u64,
+    /// The training episode whose world and start it played: itself, or a failed world replayed
+    /// (`failed_world_fraction`).
+    pub world: u64,
     pub segment: String,
     pub entry_p_m: f32,
     pub steps: u32,
@@ -87,7 +90,7 @@ pub enum JudgedWorld {
 
 /// The per-episode table in a run's folder.
 pub const METRICS_FILE: &str = "metrics.csv";
-const CSV_HEADER: &str = "episode,segment,entry_p_m,steps,return,reached_goal,went_over,end_reason,epsilon,mean_loss,env_steps,updates,wall_s";
+const CSV_HEADER: &str = "episode,segment,entry_p_m,steps,return,reached_goal,went_over,end_reason,epsilon,mean_loss,env_steps,updates,wall_s,world";
 
 fn write_csv(path: &Path, records: &[EpisodeRecord]) -> std::io::Result<()> {
     let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
@@ -100,8 +103,8 @@ fn write_rows(out: &mut impl Write, records: &[EpisodeRecord]) -> std::io::Resul
     for r in records {
         writeln!(
             out,
-            "{},{},{:.5},{},{:.3},{},{},{},{:.4},{:.5},{},{},{:.1}",
-            r.episode, r.segment, r.entry_p_m, r.steps, r.episode_return, r.reached_goal, r.went_over, r.end_reason, r.epsilon, r.mean_loss, r.env_steps, r.updates, r.wall_s
+            "{},{},{:.5},{},{:.3},{},{},{},{:.4},{:.5},{},{},{:.1},{}",
+            r.episode, r.segment, r.entry_p_m, r.steps, r.episode_return, r.reached_goal, r.went_over, r.end_reason, r.epsilon, r.mean_loss, r.env_steps, r.updates, r.wall_s, r.world
         )?;
     }
     Ok(())

@@ -53,6 +53,7 @@ const EXPLORE_SEED_SALT: u64 = 0x4558_504c_4f52_0000;
 const SELECT_SEED_SALT: u64 = 0x5345_4c45_4354_0000;
 const FINAL_SEED_SALT: u64 = 0x4649_4e41_4c00_0000;
 const NOMINAL_SEED_SALT: u64 = 0x4e4f_4d49_4e00_0000;
+const FAILED_WORLD_SEED_SALT: u64 = 0x4641_494c_4544_0000;
 pub const CALIBRATE_SEED_SALT: u64 = 0x4341_4c49_4200_0000;
 
 /// A deterministic, well-mixed seed for item `index` of stream `salt` in run `seed` (SplitMix64).
@@ -134,6 +135,7 @@ fn by_rank(a: &SelectionRecord, b: &SelectionRecord) -> std::cmp::Ordering {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct InFlight {
     index: u64,
+    world: u64,
     actions: Vec<u8>,
     explore_rng: RngState,
 }
@@ -150,6 +152,9 @@ struct RunState {
     /// Per slot: the next episode index it starts, and the episode it is running.
     next_index: Vec<u64>,
     in_flight: Vec<Option<InFlight>>,
+    /// Worlds (training episode indices) recently not gone over, oldest first, for
+    /// `failed_world_fraction`.
+    failed_worlds: VecDeque<u64>,
     /// Environment steps of the last round, which the next round's updates are counted from.
     last_round_steps: u64,
     /// Fractional update left over by `updates_per_env_step`.
@@ -243,6 +248,9 @@ struct OwnedTransition {
 /// An episode being collected in a slot.
 struct Episode {
     index: u64,
+    /// The training episode whose world and start this one plays: `index`, or a failed world
+    /// replayed.
+    world: u64,
     segment: Segment,
     entry_p_m: f32,
     epsilon: f32,
@@ -276,6 +284,7 @@ struct Collect<'a> {
     terminal_reward: f32,
     /// `None` during warm-up: actions are uniformly random.
     network: Option<&'a Network<'a>>,
+    failed_worlds: &'a VecDeque<u64>,
 }
 
 impl Collect<'_> {
@@ -283,16 +292,26 @@ impl Collect<'_> {
         self.segments[index as usize % self.segments.len()]
     }
 
-    /// Resets the slot's world for episode `index`.
-    fn start(&self, slot: &mut Slot, index: u64) {
+    /// The world episode `index` plays: its own, or for the `failed_world_fraction` of episodes
+    /// one of the failed worlds, both picked by seed.
+    fn world_of(&self, index: u64) -> u64 {
         let c = self.config;
-        let segment = self.segment_of(index);
-        slot.env.set_randomization_width(episode_width(c, index));
-        let first = slot.env.reset(derived_seed(c.seed, TRAIN_SEED_SALT, index), Start::Segment(segment));
+        let pick = derived_seed(c.seed, FAILED_WORLD_SEED_SALT, index);
+        let replay = !self.failed_worlds.is_empty() && unit_draw(pick) < c.failed_world_fraction;
+        if replay { self.failed_worlds[(pick % self.failed_worlds.len() as u64) as usize] } else { index }
+    }
+
+    /// Resets the slot's world for episode `index`, playing the world and start of episode `world`.
+    fn start(&self, slot: &mut Slot, index: u64, world: u64) {
+        let c = self.config;
+        let segment = self.segment_of(world);
+        slot.env.set_randomization_width(episode_width(c, world));
+        let first = slot.env.reset(derived_seed(c.seed, TRAIN_SEED_SALT, world), Start::Segment(segment));
         let mut stack = StateStack::new();
         stack.push(&first);
         slot.episode = Some(Episode {
             index,
+            world,
             segment,
             entry_p_m: first.entry_p_m,
             epsilon: c.epsilon(index),
@@ -312,7 +331,7 @@ impl Collect<'_> {
                 if slot.next_index >= self.config.episodes {
                     break;
                 }
-                self.start(slot, slot.next_index);
+                self.start(slot, slot.next_index, self.world_of(slot.next_index));
                 slot.next_index += self.config.parallel_envs as u64;
             }
             let Some(ep) = slot.episode.as_mut() else { break };
@@ -351,7 +370,7 @@ impl Collect<'_> {
     /// Rebuilds a checkpointed episode by replaying its actions (their transitions are already
     /// in the replay buffer).
     fn restore(&self, slot: &mut Slot, saved: &InFlight) {
-        self.start(slot, saved.index);
+        self.start(slot, saved.index, saved.world);
         let Some(ep) = slot.episode.as_mut() else { return };
         let mut discarded = Vec::new();
         for &a in &saved.actions {
@@ -474,6 +493,7 @@ impl Trainer {
                 env_steps: 0,
                 next_index: (0..c.parallel_envs as u64).collect(),
                 in_flight: vec![None; c.parallel_envs],
+                failed_worlds: VecDeque::new(),
                 last_round_steps: 0,
                 update_carry: 0.0,
                 sample_rng: RngState::of(&ChaCha8Rng::seed_from_u64(ChaCha8Rng::seed_from_u64(c.seed).random())),
@@ -537,7 +557,7 @@ impl Trainer {
 
     fn restore_in_flight(&mut self) -> Result<(), TrainError> {
         let network = acting_network(&self.run)?;
-        let collect = Collect { config: &self.spec.config, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref() };
+        let collect = Collect { config: &self.spec.config, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref(), failed_worlds: &self.run.failed_worlds };
         for (slot, saved) in self.slots.iter_mut().zip(&self.run.in_flight) {
             if let Some(saved) = saved {
                 collect.restore(slot, saved);
@@ -616,7 +636,7 @@ impl Trainer {
     fn round(&mut self, c: &DqnConfig, wall_before: f64, started: &Instant) -> Result<(), TrainError> {
         let updates = self.updates_due(c);
         let network = acting_network(&self.run)?;
-        let collect = Collect { config: c, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref() };
+        let collect = Collect { config: c, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref(), failed_worlds: &self.run.failed_worlds };
         let (slots, agent, replay, sample_rng, batch) = (&mut self.slots, &mut self.agent, &self.run.replay, &mut self.sample_rng, &mut self.batch);
         let round_start = Instant::now();
         let ((outputs, collect_s), (loss, learn_s)) = rayon::join(
@@ -673,8 +693,10 @@ impl Trainer {
                 self.run.replay.push(Transition { state: &t.state, action: t.action, reward: t.reward, discount: t.discount, next_state: &t.next_state });
             }
             for (ep, info) in output.finished {
+                self.note_failed_world(&ep, &info);
                 self.run.records.push(EpisodeRecord {
                     episode: ep.index,
+                    world: ep.world,
                     segment: ep.segment.to_string(),
                     entry_p_m: ep.entry_p_m,
                     steps: info.step,
@@ -689,6 +711,22 @@ impl Trainer {
                     wall_s,
                 });
                 self.run.episode += 1;
+            }
+        }
+    }
+
+    /// Keeps the world of an episode that did not go over to the goal for replay, most recent
+    /// last; a replayed world gone over leaves the list.
+    fn note_failed_world(&mut self, ep: &Episode, info: &Info) {
+        let (c, failed) = (&self.spec.config, &mut self.run.failed_worlds);
+        if c.failed_world_fraction == 0.0 {
+            return;
+        }
+        failed.retain(|&world| world != ep.world);
+        if !(info.reached_goal() && info.went_over) {
+            failed.push_back(ep.world);
+            if failed.len() > c.failed_worlds_kept {
+                failed.pop_front();
             }
         }
     }
@@ -837,7 +875,7 @@ impl Trainer {
         self.run.in_flight = self
             .slots
             .iter()
-            .map(|s| s.episode.as_ref().map(|ep| InFlight { index: ep.index, actions: ep.actions.clone(), explore_rng: RngState::of(&ep.explore_rng) }))
+            .map(|s| s.episode.as_ref().map(|ep| InFlight { index: ep.index, world: ep.world, actions: ep.actions.clone(), explore_rng: RngState::of(&ep.explore_rng) }))
             .collect();
         let bytes = postcard::to_stdvec(&self.run).map_err(|e| TrainError::State { path: staging.display().to_string(), message: e.to_string() })?;
         std::fs::write(staging.join(STATE_FILE), bytes).map_err(|e| io(&staging, e))?;
@@ -881,7 +919,7 @@ mod tests {
         scenario.task.max_steps = 4;
         let terminal_reward = scenario.reward.terminal_reward;
         let mut slot = Slot { env: Env::new(scenario).unwrap(), next_index: 0, episode: None };
-        let collect = Collect { config: c, segments: &[Segment::D3], terminal_reward, network: None };
+        let collect = Collect { config: c, segments: &[Segment::D3], terminal_reward, network: None, failed_worlds: &VecDeque::new() };
         let out = collect.run_slot(&mut slot, 4);
         assert_eq!(out.finished.first().map(|(_, info)| info.end), Some(Some(crate::env::EndReason::StepLimit)));
         out.transitions
