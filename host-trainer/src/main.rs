@@ -5,6 +5,13 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use host_trainer::{bench, eval, feasibility, golden, quantise, replay, robustness, train};
 
+/// mimalloc keeps freed memory for reuse per thread. On this machine, alternating runs: `bench`'s
+/// batch-64 update 0.70-0.71 ms against 0.80-0.91 ms with glibc's malloc (three each); a
+/// 500-episode training run 0.98x the wall time (0.96-1.01, three pairs), peak memory 397 MiB
+/// against 222 MiB.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Debug, Parser)]
 #[command(name = "host-trainer", about = "Crawler-over-sphere simulation: training, evaluation, robustness, replay, feasibility, quantisation, golden files, benchmarks (host-in-the-loop: the hil binary)")]
 struct Cli {
