@@ -80,10 +80,12 @@ test("replay page: plays, scrubs, and draws the robot where the trajectory says"
     await page.waitForTimeout(800);
     const b = await state();
     assert.ok(a.playing && a.step > 0 && b.step > a.step, `the frame counter advances while playing (${a.step} -> ${b.step})`);
-    const counter = await page.textContent("#frame");
-    assert.match(counter, new RegExp(`^step ${b.step} / ${rows.length - 1}`), counter);
     await page.click("#play");
-    assert.equal((await state()).playing, false, "pause stops it");
+    const paused = await state();
+    assert.equal(paused.playing, false, "pause stops it");
+    // Read while paused: during playback the counter may already show the next frame.
+    const counter = await page.textContent("#frame");
+    assert.match(counter, new RegExp(`^step ${paused.step} / ${rows.length - 1}`), counter);
 
     // From above, the body's drawn pixels sit where the trajectory's robot position projects.
     await page.evaluate(() => window.crawlerReplay.setView(-Math.PI / 2, 1.45, 1.0));
