@@ -287,7 +287,12 @@ struct Collect<'a> {
     failed_worlds: &'a VecDeque<u64>,
 }
 
-impl Collect<'_> {
+impl<'a> Collect<'a> {
+    /// What a run's rounds collect with: its config, segments and failed worlds, and `network`.
+    fn of(spec: &'a TrainSpec, run: &'a RunState, network: Option<&'a Network<'a>>) -> Self {
+        Collect { config: &spec.config, segments: &spec.segments, terminal_reward: spec.scenario.reward.terminal_reward, network, failed_worlds: &run.failed_worlds }
+    }
+
     fn segment_of(&self, index: u64) -> Segment {
         self.segments[index as usize % self.segments.len()]
     }
@@ -557,7 +562,7 @@ impl Trainer {
 
     fn restore_in_flight(&mut self) -> Result<(), TrainError> {
         let network = acting_network(&self.run)?;
-        let collect = Collect { config: &self.spec.config, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref(), failed_worlds: &self.run.failed_worlds };
+        let collect = Collect::of(&self.spec, &self.run, network.as_ref());
         for (slot, saved) in self.slots.iter_mut().zip(&self.run.in_flight) {
             if let Some(saved) = saved {
                 collect.restore(slot, saved);
@@ -636,7 +641,7 @@ impl Trainer {
     fn round(&mut self, c: &DqnConfig, wall_before: f64, started: &Instant) -> Result<(), TrainError> {
         let updates = self.updates_due(c);
         let network = acting_network(&self.run)?;
-        let collect = Collect { config: c, segments: &self.spec.segments, terminal_reward: self.spec.scenario.reward.terminal_reward, network: network.as_ref(), failed_worlds: &self.run.failed_worlds };
+        let collect = Collect::of(&self.spec, &self.run, network.as_ref());
         let (slots, agent, replay, sample_rng, batch) = (&mut self.slots, &mut self.agent, &self.run.replay, &mut self.sample_rng, &mut self.batch);
         let round_start = Instant::now();
         let ((outputs, collect_s), (loss, learn_s)) = rayon::join(
