@@ -58,7 +58,7 @@ fn score(scenario: &Scenario, controller: &mut dyn Controller, starts: u32) -> (
 #[test]
 fn a_short_run_on_randomised_worlds_beats_the_random_policy() {
     let dir = scratch_dir("learns");
-    let config = DqnConfig { episodes: 320, randomize_ramp_episodes: 160, epsilon_decay_episodes: 160, select_every_episodes: 0, ..DqnConfig::default() };
+    let config = DqnConfig { episodes: 320, randomize_ramp_episodes: 160, select_every_episodes: 0, ..DqnConfig::default() };
     let scenario = Scenario::randomized();
     let spec = TrainSpec { config, scenario: scenario.clone(), segments: Segment::ALL.to_vec(), dir: dir.clone(), resume: false, show_progress: false, live_page: true };
     let outcome = Trainer::new(spec).unwrap().run(None).unwrap();

@@ -55,6 +55,11 @@ pub struct DqnConfig {
     pub epsilon_start: f32,
     pub epsilon_end: f32,
     pub epsilon_decay_episodes: u64,
+    /// Ape-X's actor spread (Horgan et al. 2018): the episode played in slot i of the
+    /// `parallel_envs` explores with epsilon^(1 + spread * i / (parallel_envs - 1)), so some
+    /// slots play near-greedily, the data showing what the greedy policy itself does, while
+    /// others explore (0: every slot the same epsilon).
+    pub epsilon_spread: f32,
     /// C: the target network copies the online network every C finished episodes.
     pub target_sync_episodes: u64,
     /// Instead of that copy (when > 0): after every update the target moves towards the online
@@ -152,9 +157,10 @@ impl Default for DqnConfig {
             learning_rate_decay_updates: 0,
             learning_rate_final: 0.001,
             gamma: 0.98,
-            epsilon_start: 0.3,
-            epsilon_end: 0.05,
-            epsilon_decay_episodes: 1800,
+            epsilon_start: 0.4,
+            epsilon_end: 0.4,
+            epsilon_decay_episodes: 0,
+            epsilon_spread: 7.0,
             target_sync_episodes: 20,
             target_update_tau: 0.0,
             loss: LossKind::Huber,
@@ -199,6 +205,7 @@ impl DqnConfig {
             epsilon_start: 0.1,
             epsilon_end: 0.1,
             epsilon_decay_episodes: 0,
+            epsilon_spread: 0.0,
             loss: LossKind::Mse,
             double_dqn: false,
             n_step: 1,
@@ -326,6 +333,9 @@ impl DqnConfig {
                 return fail(name, &value, "must lie in [0, 1]");
             }
         }
+        if !(self.epsilon_spread.is_finite() && self.epsilon_spread >= 0.0) {
+            return fail("epsilon_spread", &self.epsilon_spread, "must be a finite number >= 0 (0: every slot the same epsilon)");
+        }
         if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
             return fail("huber_delta", &self.huber_delta, "must be a finite number > 0");
         }
@@ -373,13 +383,20 @@ impl DqnConfig {
         Ok(())
     }
 
-    /// Exploration probability during episode `episode` (0-based).
+    /// Exploration probability during episode `episode` (0-based): the schedule's, raised to
+    /// the power of its slot's place in the `epsilon_spread`.
     pub fn epsilon(&self, episode: u64) -> f32 {
-        if self.epsilon_decay_episodes == 0 {
-            return self.epsilon_start;
+        let scheduled = if self.epsilon_decay_episodes == 0 {
+            self.epsilon_start
+        } else {
+            let t = (episode as f32 / self.epsilon_decay_episodes as f32).min(1.0);
+            self.epsilon_start + (self.epsilon_end - self.epsilon_start) * t
+        };
+        if self.epsilon_spread == 0.0 || self.parallel_envs < 2 {
+            return scheduled;
         }
-        let t = (episode as f32 / self.epsilon_decay_episodes as f32).min(1.0);
-        self.epsilon_start + (self.epsilon_end - self.epsilon_start) * t
+        let slot = (episode % self.parallel_envs as u64) as f32 / (self.parallel_envs - 1) as f32;
+        scheduled.powf(1.0 + self.epsilon_spread * slot)
     }
 
     /// Fraction of each randomisation range in use during episode `episode` (0-based).
@@ -460,10 +477,21 @@ mod tests {
 
     #[test]
     fn epsilon_schedule_is_linear_then_flat() {
-        let c = DqnConfig { epsilon_start: 1.0, epsilon_end: 0.1, epsilon_decay_episodes: 10, ..DqnConfig::default() };
+        let c = DqnConfig { epsilon_start: 1.0, epsilon_end: 0.1, epsilon_decay_episodes: 10, epsilon_spread: 0.0, ..DqnConfig::default() };
         assert_eq!(c.epsilon(0), 1.0);
         assert!((c.epsilon(5) - 0.55).abs() < 1e-6);
         assert!((c.epsilon(50) - 0.1).abs() < 1e-6);
+    }
+
+    #[test]
+    fn epsilon_spread_follows_the_slot() {
+        let c = DqnConfig { epsilon_start: 0.4, epsilon_end: 0.4, epsilon_decay_episodes: 0, epsilon_spread: 7.0, parallel_envs: 16, ..DqnConfig::default() };
+        // Ape-X's table: slot 0 explores with 0.4, the last slot with 0.4^8; the next round repeats.
+        assert!((c.epsilon(0) - 0.4).abs() < 1e-6);
+        assert!((c.epsilon(15) - 0.4f32.powi(8)).abs() < 1e-7);
+        assert_eq!(c.epsilon(16), c.epsilon(0));
+        let by_slot: Vec<f32> = (0..16).map(|e| c.epsilon(e)).collect();
+        assert!(by_slot.windows(2).all(|w| w[1] < w[0]), "{by_slot:?}");
     }
 
     #[test]
@@ -482,6 +510,7 @@ mod tests {
             (DqnConfig { nominal_episode_fraction: 1.5, ..DqnConfig::default() }, "nominal_episode_fraction"),
             (DqnConfig { failed_world_fraction: -0.1, ..DqnConfig::default() }, "failed_world_fraction"),
             (DqnConfig { failed_worlds_kept: 0, ..DqnConfig::default() }, "failed_worlds_kept"),
+            (DqnConfig { epsilon_spread: -1.0, ..DqnConfig::default() }, "epsilon_spread"),
             (DqnConfig { finalists: 0, ..DqnConfig::default() }, "finalists"),
             (DqnConfig { final_starts_per_segment: 0, ..DqnConfig::default() }, "final_starts_per_segment"),
             (DqnConfig { target_update_tau: -0.1, ..DqnConfig::default() }, "target_update_tau"),
