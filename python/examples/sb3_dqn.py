@@ -6,7 +6,8 @@ by `host-trainer eval`, beside the Rust trainer at the same budget of environmen
 
 The network is the paper's (4 hidden layers of 128, ReLU, 9 outputs) and the settings are the
 Rust trainer's defaults where SB3 has them (configs/dqn.toml): learning rate 0.001, gamma 0.98,
-batch 64, Huber loss, replay of 200,000, 2,000 warm-up steps, epsilon 0.3 -> 0.05, the target
+batch 64, Huber loss, replay of 200,000, 2,000 warm-up steps, epsilon 0.3 -> 0.05 (the Rust default
+when the records were made; it now gives each of its 16 worlds its own, which one world cannot), the target
 synchronised about every 20 episodes, the reward scaled by 0.1 with going around the sphere paid
 as a failure (`went_around_reward = -1`, the Rust default when the records were made; it is now
 0.25). SB3 has no double DQN, n-step returns, mirror symmetry or parallel worlds: it trains one network over D1-D5 on one world at a time. The input is scaled as
