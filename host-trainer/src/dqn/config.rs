@@ -383,8 +383,9 @@ impl DqnConfig {
         Ok(())
     }
 
-    /// Exploration probability during episode `episode` (0-based): the schedule's, raised to
-    /// the power of its slot's place in the `epsilon_spread`.
+    /// Exploration probability during episode `episode` (0-based): the schedule's value, raised
+    /// to 1 + `epsilon_spread` * i / (`parallel_envs` - 1) for the slot i that plays it (the
+    /// trainer gives slot i the episodes i, i + `parallel_envs`, ...).
     pub fn epsilon(&self, episode: u64) -> f32 {
         let scheduled = if self.epsilon_decay_episodes == 0 {
             self.epsilon_start
