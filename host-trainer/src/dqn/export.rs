@@ -13,7 +13,7 @@ use crate::episodes::run_episode;
 use crate::trained::TrainedController;
 
 /// Greedy episodes per segment whose visited state stacks calibrate the int8 activation ranges.
-pub const CALIBRATION_STARTS_PER_SEGMENT: u32 = 10;
+pub const CALIBRATION_STARTS_PER_SEGMENT: u32 = 40;
 
 pub const F32_FILE: &str = "policy.postcard";
 pub const INT8_FILE: &str = "policy-int8.postcard";
