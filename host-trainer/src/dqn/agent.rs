@@ -34,6 +34,17 @@ pub fn td_targets(rewards: &[f32], discounts: &[f32], next_q_target: &[f32], nex
         .collect()
 }
 
+/// Advantage learning (Bellemare et al. 2016): each target is lowered by `alpha` times how far
+/// the taken action falls short of the best one under the target network, max_a Q'(s, a) -
+/// Q'(s, a_taken) >= 0. The greedy action is kept, but the gap between it and the others widens
+/// by about 1 / (1 - alpha), so small errors in Q (int8 rounding, a robot a little different
+/// from the model) flip fewer greedy choices. `q_target_states` is `[batch, 9]`.
+pub fn lower_by_advantage(targets: &mut [f32], q_target_states: &[f32], actions: &[u8], alpha: f32) {
+    for ((target, row), &action) in targets.iter_mut().zip(q_target_states.chunks_exact(N_ACTIONS)).zip(actions) {
+        *target -= alpha * (row[argmax(row)] - row[action as usize]);
+    }
+}
+
 fn argmax(values: &[f32]) -> usize {
     values.iter().enumerate().fold(0, |best, (i, &v)| if v > values[best] { i } else { best })
 }
@@ -54,6 +65,7 @@ pub struct Agent {
     loss: LossKind,
     huber_delta: f32,
     double_dqn: bool,
+    advantage_learning: f32,
     updates: u64,
     scratch_states: Vec<f32>,
     scratch_next: Vec<f32>,
@@ -90,6 +102,7 @@ impl Agent {
             loss: config.loss,
             huber_delta: config.huber_delta,
             double_dqn: config.double_dqn,
+            advantage_learning: config.advantage_learning,
             updates: 0,
             scratch_states: Vec::new(),
             scratch_next: Vec::new(),
@@ -165,7 +178,11 @@ impl Agent {
         let next = self.tensor(self.scratch_next.clone(), b, &self.plain);
         let next_q_target = tensor_values(self.target.forward(next.clone()));
         let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(next)));
-        let targets = td_targets(&batch.rewards, &batch.discounts, &next_q_target, next_q_online.as_deref());
+        let mut targets = td_targets(&batch.rewards, &batch.discounts, &next_q_target, next_q_online.as_deref());
+        if self.advantage_learning > 0.0 {
+            let q_target_states = tensor_values(self.target.forward(self.tensor(self.scratch_states.clone(), b, &self.plain)));
+            lower_by_advantage(&mut targets, &q_target_states, &batch.actions, self.advantage_learning);
+        }
 
         let states = self.tensor(self.scratch_states.clone(), b, &self.device);
         let actions: Vec<i64> = batch.actions.iter().map(|&a| a as i64).collect();
@@ -244,6 +261,17 @@ mod tests {
         next_q_online[4] = 9.0;
         let t = td_targets(&[1.0], &[0.5], &next_q_target, Some(&next_q_online));
         assert!((t[0] - 2.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn advantage_learning_lowers_only_the_targets_of_actions_short_of_the_best() {
+        let mut q = vec![0.0f32; 2 * N_ACTIONS];
+        q[2] = 3.0;
+        q[5] = 1.0;
+        let mut targets = vec![10.0, 10.0];
+        lower_by_advantage(&mut targets, &q, &[5, 2], 0.5);
+        // The first took action 5 (1.0, best 3.0): lowered by 0.5 * 2; the second took its best.
+        assert_eq!(targets, vec![9.0, 10.0]);
     }
 
     #[test]

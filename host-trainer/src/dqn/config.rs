@@ -70,6 +70,10 @@ pub struct DqnConfig {
     pub huber_delta: f32,
     /// Double DQN: the online network picks the next action, the target network values it.
     pub double_dqn: bool,
+    /// Advantage learning's alpha in [0, 1): targets lowered by alpha times the taken action's
+    /// shortfall from the best one (`agent::lower_by_advantage`), widening the gaps between
+    /// actions (0: the plain TD target).
+    pub advantage_learning: f32,
     /// n-step returns (1: the paper's one-step TD target).
     pub n_step: usize,
     /// Rewards are multiplied by this before learning (Q-values shrink by the same factor; the
@@ -166,6 +170,7 @@ impl Default for DqnConfig {
             loss: LossKind::Huber,
             huber_delta: 1.0,
             double_dqn: true,
+            advantage_learning: 0.0,
             n_step: 3,
             reward_scale: 0.1,
             batch_size: 64,
@@ -335,6 +340,9 @@ impl DqnConfig {
         }
         if !(self.epsilon_spread.is_finite() && self.epsilon_spread >= 0.0) {
             return fail("epsilon_spread", &self.epsilon_spread, "must be a finite number >= 0 (0: every slot the same epsilon)");
+        }
+        if !(0.0..1.0).contains(&self.advantage_learning) {
+            return fail("advantage_learning", &self.advantage_learning, "must lie in [0, 1) (0: the plain TD target)");
         }
         if !(self.huber_delta.is_finite() && self.huber_delta > 0.0) {
             return fail("huber_delta", &self.huber_delta, "must be a finite number > 0");
@@ -512,6 +520,7 @@ mod tests {
             (DqnConfig { failed_world_fraction: -0.1, ..DqnConfig::default() }, "failed_world_fraction"),
             (DqnConfig { failed_worlds_kept: 0, ..DqnConfig::default() }, "failed_worlds_kept"),
             (DqnConfig { epsilon_spread: -1.0, ..DqnConfig::default() }, "epsilon_spread"),
+            (DqnConfig { advantage_learning: 1.0, ..DqnConfig::default() }, "advantage_learning"),
             (DqnConfig { finalists: 0, ..DqnConfig::default() }, "finalists"),
             (DqnConfig { final_starts_per_segment: 0, ..DqnConfig::default() }, "final_starts_per_segment"),
             (DqnConfig { target_update_tau: -0.1, ..DqnConfig::default() }, "target_update_tau"),
