@@ -113,6 +113,10 @@ fn an_interrupted_run_resumes_as_the_same_run() {
     assert!(!std::fs::read_to_string(resumed_dir.join(TRAINING_PAGE)).unwrap().contains("http-equiv"), "a finished run's page stays put");
 
     assert_eq!(resumed.records.len(), straight.records.len());
+    // Slots take the next episode as they free up: every index played once, none skipped.
+    let mut played: Vec<u64> = straight.records.iter().map(|r| r.episode).collect();
+    played.sort_unstable();
+    assert_eq!(played, (0..16).collect::<Vec<u64>>());
     for (a, b) in straight.records.iter().zip(&resumed.records) {
         assert_eq!((a.episode, a.world, a.steps, a.episode_return, a.mean_loss, a.updates), (b.episode, b.world, b.steps, b.episode_return, b.mean_loss, b.updates));
     }
@@ -166,6 +170,9 @@ fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     // A finished run extended: its new selections change the finalists, which are judged again.
     let longer = TrainSpec { segments: vec![Segment::D1, Segment::D3], ..spec(DqnConfig { episodes: 12, ..config.clone() }, dir.clone(), true) };
     let extended = Trainer::new(longer).unwrap().run(None).unwrap();
+    let mut played: Vec<u64> = extended.records.iter().map(|r| r.episode).collect();
+    played.sort_unstable();
+    assert_eq!(played, (0..12).collect::<Vec<u64>>(), "the extension plays the new indices");
     assert!(extended.selections.len() > outcome.selections.len());
     assert_eq!(finalists(&extended.finals), best_selections(&extended.selections, 2));
     let _ = std::fs::remove_dir_all(dir);

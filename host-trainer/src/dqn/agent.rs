@@ -175,12 +175,15 @@ impl Agent {
         self.normaliser.apply(&batch.states, &mut self.scratch_states);
         self.normaliser.apply(&batch.next_states, &mut self.scratch_next);
 
-        let next = self.tensor(self.scratch_next.clone(), b, &self.plain);
-        let next_q_target = tensor_values(self.target.forward(next.clone()));
-        let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(next)));
+        // The target network values the next states and, for advantage learning, the states
+        // themselves, in one pass of 2b rows.
+        let advantage_learning = self.advantage_learning > 0.0;
+        let target_rows = if advantage_learning { [&self.scratch_next[..], &self.scratch_states[..]].concat() } else { self.scratch_next.clone() };
+        let mut next_q_target = tensor_values(self.target.forward(self.tensor(target_rows, if advantage_learning { 2 * b } else { b }, &self.plain)));
+        let q_target_states = next_q_target.split_off(b * N_ACTIONS);
+        let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(self.tensor(self.scratch_next.clone(), b, &self.plain))));
         let mut targets = td_targets(&batch.rewards, &batch.discounts, &next_q_target, next_q_online.as_deref());
-        if self.advantage_learning > 0.0 {
-            let q_target_states = tensor_values(self.target.forward(self.tensor(self.scratch_states.clone(), b, &self.plain)));
+        if advantage_learning {
             lower_by_advantage(&mut targets, &q_target_states, &batch.actions, self.advantage_learning);
         }
 
