@@ -391,10 +391,10 @@ impl DqnConfig {
         Ok(())
     }
 
-    /// Exploration probability during episode `episode` (0-based) played in slot `slot` of the
-    /// `parallel_envs`: the schedule's value, raised to 1 + `epsilon_spread` * slot /
-    /// (`parallel_envs` - 1).
-    pub fn epsilon(&self, episode: u64, slot: usize) -> f32 {
+    /// Exploration probability during episode `episode` (0-based): the schedule's value, raised
+    /// to 1 + `epsilon_spread` * i / (`parallel_envs` - 1) for the slot i that plays it (the
+    /// trainer gives slot i the episodes i, i + `parallel_envs`, ...).
+    pub fn epsilon(&self, episode: u64) -> f32 {
         let scheduled = if self.epsilon_decay_episodes == 0 {
             self.epsilon_start
         } else {
@@ -404,8 +404,8 @@ impl DqnConfig {
         if self.epsilon_spread == 0.0 || self.parallel_envs < 2 {
             return scheduled;
         }
-        let place = slot.min(self.parallel_envs - 1) as f32 / (self.parallel_envs - 1) as f32;
-        scheduled.powf(1.0 + self.epsilon_spread * place)
+        let slot = (episode % self.parallel_envs as u64) as f32 / (self.parallel_envs - 1) as f32;
+        scheduled.powf(1.0 + self.epsilon_spread * slot)
     }
 
     /// Fraction of each randomisation range in use during episode `episode` (0-based).
@@ -432,7 +432,7 @@ mod tests {
         c.validate().unwrap();
         DqnConfig::default().validate().unwrap();
         assert_eq!((c.gamma, c.learning_rate, c.target_sync_episodes), (0.98, 0.001, 20));
-        assert_eq!((c.epsilon(0, 0), c.epsilon(10_000, 0)), (0.1, 0.1));
+        assert_eq!((c.epsilon(0), c.epsilon(10_000)), (0.1, 0.1));
         assert_eq!(c.hidden_layers, vec![128; 4]);
         assert_eq!(c.loss, LossKind::Mse);
     }
@@ -487,19 +487,19 @@ mod tests {
     #[test]
     fn epsilon_schedule_is_linear_then_flat() {
         let c = DqnConfig { epsilon_start: 1.0, epsilon_end: 0.1, epsilon_decay_episodes: 10, epsilon_spread: 0.0, ..DqnConfig::default() };
-        assert_eq!(c.epsilon(0, 3), 1.0);
-        assert!((c.epsilon(5, 3) - 0.55).abs() < 1e-6);
-        assert!((c.epsilon(50, 3) - 0.1).abs() < 1e-6);
+        assert_eq!(c.epsilon(0), 1.0);
+        assert!((c.epsilon(5) - 0.55).abs() < 1e-6);
+        assert!((c.epsilon(50) - 0.1).abs() < 1e-6);
     }
 
     #[test]
     fn epsilon_spread_follows_the_slot() {
         let c = DqnConfig { epsilon_start: 0.4, epsilon_end: 0.4, epsilon_decay_episodes: 0, epsilon_spread: 7.0, parallel_envs: 16, ..DqnConfig::default() };
-        // Ape-X's table: slot 0 explores with 0.4, the last slot with 0.4^8, whatever the episode.
-        assert!((c.epsilon(7, 0) - 0.4).abs() < 1e-6);
-        assert!((c.epsilon(7, 15) - 0.4f32.powi(8)).abs() < 1e-7);
-        assert_eq!(c.epsilon(9_000, 15), c.epsilon(7, 15));
-        let by_slot: Vec<f32> = (0..16).map(|slot| c.epsilon(0, slot)).collect();
+        // Ape-X's table: slot 0 explores with 0.4, the last slot with 0.4^8; the next round repeats.
+        assert!((c.epsilon(0) - 0.4).abs() < 1e-6);
+        assert!((c.epsilon(15) - 0.4f32.powi(8)).abs() < 1e-7);
+        assert_eq!(c.epsilon(16), c.epsilon(0));
+        let by_slot: Vec<f32> = (0..16).map(|e| c.epsilon(e)).collect();
         assert!(by_slot.windows(2).all(|w| w[1] < w[0]), "{by_slot:?}");
     }
 

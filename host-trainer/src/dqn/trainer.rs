@@ -4,9 +4,7 @@
 //! the round's start (policy-core's forward pass, as deployed). Then the round's transitions enter
 //! the buffer and the acting copy is re-exported. Both halves share rayon's pool, so collection
 //! and learning keep every core busy; nothing depends on thread timing, so a seed gives the same
-//! run on any machine. Slot i explores with its own epsilon (`DqnConfig::epsilon`); each slot
-//! holds the index of the episode it starts next, and after every round the slots that started
-//! theirs take the next indices, in slot order, so no slot idles while episodes are left.
+//! run on any machine. Episode k always runs in slot k mod `parallel_envs`.
 //!
 //! The algorithm, in the order CleanRL's `dqn.py` reads (each hyperparameter is a key of
 //! `config.rs`, explained in `configs/dqn.toml`):
@@ -151,10 +149,8 @@ struct RunState {
     /// Episodes finished.
     episode: u64,
     env_steps: u64,
-    /// The next episode index no slot holds yet.
-    next_episode: u64,
-    /// Per slot: the episode index it starts next (`None`: none left), and the one it runs.
-    next_index: Vec<Option<u64>>,
+    /// Per slot: the next episode index it starts, and the episode it is running.
+    next_index: Vec<u64>,
     in_flight: Vec<Option<InFlight>>,
     /// Worlds (training episode indices) recently not gone over, oldest first, for
     /// `failed_world_fraction`.
@@ -268,10 +264,8 @@ struct Episode {
 
 /// One of the worlds collection steps.
 struct Slot {
-    /// Its place among the `parallel_envs` slots, which sets its epsilon.
-    id: usize,
     env: Env,
-    next_index: Option<u64>,
+    next_index: u64,
     episode: Option<Episode>,
 }
 
@@ -325,7 +319,7 @@ impl<'a> Collect<'a> {
             world,
             segment,
             entry_p_m: first.entry_p_m,
-            epsilon: c.epsilon(index, slot.id),
+            epsilon: c.epsilon(index),
             explore_rng: ChaCha8Rng::seed_from_u64(derived_seed(c.seed, EXPLORE_SEED_SALT, index)),
             stack,
             pending: VecDeque::new(),
@@ -339,8 +333,11 @@ impl<'a> Collect<'a> {
         let mut out = SlotOutput::default();
         for _ in 0..steps {
             if slot.episode.is_none() {
-                let Some(index) = slot.next_index.take() else { break };
-                self.start(slot, index, self.world_of(index));
+                if slot.next_index >= self.config.episodes {
+                    break;
+                }
+                self.start(slot, slot.next_index, self.world_of(slot.next_index));
+                slot.next_index += self.config.parallel_envs as u64;
             }
             let Some(ep) = slot.episode.as_mut() else { break };
             let action = self.choose(ep);
@@ -499,8 +496,7 @@ impl Trainer {
                 segments: segment_names(&spec.segments),
                 episode: 0,
                 env_steps: 0,
-                next_episode: c.episodes.min(c.parallel_envs as u64),
-                next_index: (0..c.parallel_envs as u64).map(|i| (i < c.episodes).then_some(i)).collect(),
+                next_index: (0..c.parallel_envs as u64).collect(),
                 in_flight: vec![None; c.parallel_envs],
                 failed_worlds: VecDeque::new(),
                 last_round_steps: 0,
@@ -519,8 +515,8 @@ impl Trainer {
             }
         };
         let mut slots = Vec::with_capacity(c.parallel_envs);
-        for (id, &next_index) in run.next_index.iter().enumerate() {
-            slots.push(Slot { id, env: Env::new(spec.scenario.clone())?, next_index, episode: None });
+        for &next_index in &run.next_index {
+            slots.push(Slot { env: Env::new(spec.scenario.clone())?, next_index, episode: None });
         }
         let progress = spec.show_progress.then(|| {
             let bar = indicatif::ProgressBar::new(c.episodes);
@@ -538,8 +534,6 @@ impl Trainer {
         let mut trainer =
             Self { timing: RoundTiming::default(), judge, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
-        // A finished run resumed with more episodes gives its idle slots the new ones.
-        trainer.hand_out_episodes(&trainer.spec.config.clone());
         if let Some(candidate) = &trainer.run.judging {
             let weights = candidate.weights.clone();
             trainer.start_judging(weights)?;
@@ -578,7 +572,7 @@ impl Trainer {
     }
 
     fn all_done(&self) -> bool {
-        self.slots.iter().all(|s| s.episode.is_none() && s.next_index.is_none())
+        self.slots.iter().all(|s| s.episode.is_none() && s.next_index >= self.spec.config.episodes)
     }
 
     /// Trains until the configured episode count (or until `stop_after` more episodes have
@@ -675,7 +669,6 @@ impl Trainer {
         self.run.env_steps += round_steps;
         self.run.last_round_steps = round_steps;
         self.store(outputs, loss, wall_before + started.elapsed().as_secs_f64());
-        self.hand_out_episodes(c);
         self.start_learning_once_warm(c);
         if self.run.normaliser.is_some() {
             let latest = self.agent.export(STACK_LEN);
@@ -685,17 +678,6 @@ impl Trainer {
             self.run.acting = latest.encode().map_err(TrainError::Export)?;
         }
         Ok(())
-    }
-
-    /// Slots that started their next episode this round take the next indices, in slot order.
-    fn hand_out_episodes(&mut self, c: &DqnConfig) {
-        for slot in self.slots.iter_mut().filter(|s| s.next_index.is_none()) {
-            if self.run.next_episode >= c.episodes {
-                break;
-            }
-            slot.next_index = Some(self.run.next_episode);
-            self.run.next_episode += 1;
-        }
     }
 
     /// Gradient updates this round: `updates_per_env_step` times the last round's steps (the
@@ -941,7 +923,7 @@ mod tests {
         let mut scenario = Scenario::default();
         scenario.task.max_steps = 4;
         let terminal_reward = scenario.reward.terminal_reward;
-        let mut slot = Slot { id: 0, env: Env::new(scenario).unwrap(), next_index: Some(0), episode: None };
+        let mut slot = Slot { env: Env::new(scenario).unwrap(), next_index: 0, episode: None };
         let collect = Collect { config: c, segments: &[Segment::D3], terminal_reward, network: None, failed_worlds: &VecDeque::new() };
         let out = collect.run_slot(&mut slot, 4);
         assert_eq!(out.finished.first().map(|(_, info)| info.end), Some(Some(crate::env::EndReason::StepLimit)));
