@@ -152,7 +152,7 @@ fn summary(report: &EvalReport) -> serde_json::Value {
 /// Floors asserted in CI, below the shipped policy's measured figures by about the noise of their
 /// sample sizes (policies/README.md, baseline x86-64 build: nominal reached and went over 100% in
 /// every segment, randomised reached >= 90%, 36 of 36 extremes held, int8 within 2 points of f32
-/// and the same action on 95.9% of visited states, the rest near-ties).
+/// and the same action on 99.16% of visited states).
 /// At 40 starts an extreme's worst segment moves by a start or two between builds whose physics
 /// differs in the last bits.
 const ASSERTED_NOMINAL_REACHED: f64 = 0.96;
@@ -160,7 +160,7 @@ const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.96;
 const ASSERTED_RANDOMIZED_REACHED: f64 = 0.86;
 const ASSERTED_EXTREMES_HELD: usize = 34;
 const ASSERTED_INT8_MAX_POINTS: f64 = 3.5;
-const ASSERTED_INT8_AGREEMENT: f64 = 0.95;
+const ASSERTED_INT8_AGREEMENT: f64 = 0.985;
 
 /// Control steps the robot drives straight on past the goal line in the drive-on check (5 s:
 /// the sphere rolls forward under a moving robot, so it falls behind at about half the belt speed).
