@@ -341,9 +341,10 @@ fn gptq(layer: &DenseLayer, inputs: &[Vec<f64>]) -> (Vec<i8>, Vec<f64>) {
 /// outputs before activation match what it gives in the f32 network (on `float`, that network's
 /// inputs to it): ridge least squares over the calibration states, with the bias as the weight of
 /// a constant input, damped toward the f32 weights by d / N of the normal matrix's mean diagonal
-/// (d weights per row, N states: few states keep the f32 weights). GPTQ alone would reproduce the layer on the
-/// quantised inputs, keeping the error of the layers before; the refit cancels the part of that
-/// error a linear layer can (asymmetric calibration, as in GPTAQ, Li et al. 2025).
+/// (d weights per row, N states: few states keep the f32 weights). GPTQ alone would reproduce
+/// the layer on the quantised inputs, keeping the error of the layers before; the refit cancels
+/// the part of that error a linear layer can (asymmetric calibration, as in GPTAQ, Li et al.
+/// 2025).
 fn refit_to_float_outputs<'a>(layer: &DenseLayer, quantised: &[Vec<f64>], float: impl Iterator<Item = &'a Vec<f64>>) -> DenseLayer {
     let (d, d_out) = (layer.d_in + 1, layer.d_out);
     let original = |j: usize, i: usize| if i < layer.d_in { layer.weights[j * layer.d_in + i] } else { layer.bias[j] } as f64;

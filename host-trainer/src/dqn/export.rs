@@ -12,7 +12,9 @@ use crate::env::{Env, Segment, Start};
 use crate::episodes::run_episode;
 use crate::trained::TrainedController;
 
-/// Greedy episodes per segment whose visited state stacks calibrate the int8 activation ranges.
+/// Greedy episodes per segment whose visited state stacks calibrate the int8 file (activation
+/// ranges, GPTQ and the refit's least squares, which generalise better from more states: on
+/// the shipped policy 10 starts gave 97.8% agreement on unseen states, 40 gave 99.0%).
 pub const CALIBRATION_STARTS_PER_SEGMENT: u32 = 40;
 
 pub const F32_FILE: &str = "policy.postcard";
