@@ -178,10 +178,11 @@ impl Agent {
         // The target network values the next states and, for advantage learning, the states
         // themselves, in one pass of 2b rows.
         let advantage_learning = self.advantage_learning > 0.0;
-        let target_rows = if advantage_learning { [&self.scratch_next[..], &self.scratch_states[..]].concat() } else { self.scratch_next.clone() };
-        let mut next_q_target = tensor_values(self.target.forward(self.tensor(target_rows, if advantage_learning { 2 * b } else { b }, &self.plain)));
+        let next = self.tensor(self.scratch_next.clone(), b, &self.plain);
+        let target_input = if advantage_learning { Tensor::cat(vec![next.clone(), self.tensor(self.scratch_states.clone(), b, &self.plain)], 0) } else { next.clone() };
+        let mut next_q_target = tensor_values(self.target.forward(target_input));
         let q_target_states = next_q_target.split_off(b * N_ACTIONS);
-        let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(self.tensor(self.scratch_next.clone(), b, &self.plain))));
+        let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(next)));
         let mut targets = td_targets(&batch.rewards, &batch.discounts, &next_q_target, next_q_online.as_deref());
         if advantage_learning {
             lower_by_advantage(&mut targets, &q_target_states, &batch.actions, self.advantage_learning);
