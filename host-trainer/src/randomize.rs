@@ -139,6 +139,34 @@ impl Randomization {
         Draw { values, observation_bias, command_latency_steps: rng.random_range(lo..=hi), rejected: false }
     }
 
+    /// These ranges with a training margin: each range grows by `margin` times its width, half
+    /// on each side, and each noise and bias by the factor `1 + margin`; the latency range stays.
+    /// A policy trained on worlds a little wider than those it must serve meets the edges of
+    /// that range inside its training, not at the rim of it.
+    ///
+    /// ```
+    /// # use host_trainer::randomize::Randomization;
+    /// let r: Randomization = toml::from_str("[sphere]\nradius_m = [0.030, 0.040]").unwrap();
+    /// let [min, max] = r.widened(0.2).sphere["radius_m"];
+    /// assert!((min - 0.029).abs() < 1e-6 && (max - 0.041).abs() < 1e-6);
+    /// ```
+    pub fn widened(&self, margin: f32) -> Randomization {
+        let ranges = |keys: &BTreeMap<String, Range>| -> BTreeMap<String, Range> {
+            keys.iter().map(|(k, &[min, max])| (k.clone(), [min - margin * (max - min) / 2.0, max + margin * (max - min) / 2.0])).collect()
+        };
+        let scaled = |table: &BTreeMap<String, f32>| table.iter().map(|(k, &v)| (k.clone(), v * (1.0 + margin))).collect();
+        Randomization {
+            robot: ranges(&self.robot),
+            sphere: ranges(&self.sphere),
+            ground: ranges(&self.ground),
+            task: ranges(&self.task),
+            physics: ranges(&self.physics),
+            observation_noise_std: scaled(&self.observation_noise_std),
+            observation_bias: scaled(&self.observation_bias),
+            command_latency_steps: self.command_latency_steps,
+        }
+    }
+
     /// Per-field noise standard deviations, in `FIELD_NAMES` order.
     pub fn noise_std(&self) -> [f32; OBS_LEN] {
         std::array::from_fn(|i| self.observation_noise_std.get(FIELD_NAMES[i]).copied().unwrap_or(0.0))
@@ -193,6 +221,21 @@ mod tests {
             assert!(d.observation_bias[8].abs() <= 0.02 && d.observation_bias[0] == 0.0);
             assert!(d.command_latency_steps <= 2);
         }
+    }
+
+    #[test]
+    fn a_margin_widens_each_range_about_its_centre_and_scales_noise_and_bias() {
+        let r = sample();
+        assert_eq!(r.widened(0.0), r);
+        let w = r.widened(0.5);
+        let close = |a: f32, b: f32| (a - b).abs() < 1e-6;
+        let [min, max] = w.sphere["radius_m"];
+        assert!(close(min, 0.0275) && close(max, 0.0425), "[{min}, {max}]");
+        let [min, max] = w.robot["com_x_m"];
+        assert!(close(min, -0.02) && close(max, 0.01), "[{min}, {max}]");
+        assert!(close(w.observation_bias["yaw_rad"], 0.03) && close(w.observation_noise_std["x_m"], 0.0015));
+        assert_eq!(w.command_latency_steps, r.command_latency_steps, "whole control steps stay as written");
+        assert_eq!(w.ranges().count(), r.ranges().count());
     }
 
     #[test]

@@ -231,6 +231,20 @@ fn a_run_can_start_from_a_policy_file() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The trainer draws its worlds from the ranges widened by `randomize_margin`: a margin that
+/// takes a range past the worlds a simulation can run is refused by key before any training.
+#[test]
+fn a_training_margin_that_gives_an_invalid_world_is_refused_by_key() {
+    let dir = scratch_dir("margin-refused");
+    let scenario = Scenario { randomize: Some(toml::from_str("[sphere]\nradius_m = [0.030, 0.040]").unwrap()), ..Scenario::default() };
+    let trainer = |margin: f32| Trainer::new(TrainSpec { scenario: scenario.clone(), ..spec(DqnConfig { randomize_margin: margin, ..small_config(1) }, dir.clone(), false) });
+    // 8 widths of 10 mm: the smallest sphere would be 10 mm under nothing.
+    let message = trainer(8.0).err().expect("refused").to_string();
+    assert!(message.contains("sphere.radius_m") && message.contains("must be a finite number > 0"), "{message}");
+    assert!(trainer(0.2).is_ok(), "29-41 mm spheres are worlds to train on");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 #[test]
 fn a_policy_file_that_does_not_fit_the_config_is_refused_by_name() {
     let dir = scratch_dir("init-policy-refused");

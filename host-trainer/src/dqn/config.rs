@@ -93,6 +93,10 @@ pub struct DqnConfig {
     /// Curriculum: the scenario's `[randomize]` ranges open linearly from the nominal world at
     /// episode 0 to their full width at this episode (0: full width from the start).
     pub randomize_ramp_episodes: u64,
+    /// Training margin: the training worlds are drawn from the `[randomize]` ranges each widened
+    /// by this fraction of its width (half on each side; noise and bias by the factor
+    /// 1 + margin), while selection judges the ranges as written. 0: the ranges as written.
+    pub randomize_margin: f32,
     /// Curriculum: this fraction of the training episodes, drawn per episode by seed, plays the
     /// nominal world (every range at zero width), so the robot as built stays in the training
     /// mix once the ranges are open.
@@ -181,6 +185,7 @@ impl Default for DqnConfig {
             parallel_envs: 16,
             steps_per_env_per_round: 8,
             randomize_ramp_episodes: 1500,
+            randomize_margin: 0.0,
             nominal_episode_fraction: 0.0,
             failed_world_fraction: 0.0,
             failed_worlds_kept: 256,
@@ -374,6 +379,9 @@ impl DqnConfig {
                 return fail(name, &fraction, "must lie in [0, 1]");
             }
         }
+        if !(self.randomize_margin.is_finite() && self.randomize_margin >= 0.0) {
+            return fail("randomize_margin", &self.randomize_margin, "must be a finite number >= 0");
+        }
         if !(self.updates_per_env_step.is_finite() && self.updates_per_env_step >= 0.0) {
             return fail("updates_per_env_step", &self.updates_per_env_step, "must be a finite number >= 0");
         }
@@ -522,6 +530,8 @@ mod tests {
             (DqnConfig { failed_worlds_kept: 0, ..DqnConfig::default() }, "failed_worlds_kept"),
             (DqnConfig { epsilon_spread: -1.0, ..DqnConfig::default() }, "epsilon_spread"),
             (DqnConfig { advantage_learning: 1.0, ..DqnConfig::default() }, "advantage_learning"),
+            (DqnConfig { randomize_margin: -0.1, ..DqnConfig::default() }, "randomize_margin"),
+            (DqnConfig { randomize_margin: f32::INFINITY, ..DqnConfig::default() }, "randomize_margin"),
             (DqnConfig { finalists: 0, ..DqnConfig::default() }, "finalists"),
             (DqnConfig { final_starts_per_segment: 0, ..DqnConfig::default() }, "final_starts_per_segment"),
             (DqnConfig { target_update_tau: -0.1, ..DqnConfig::default() }, "target_update_tau"),

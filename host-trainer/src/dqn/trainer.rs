@@ -514,9 +514,11 @@ impl Trainer {
                 wall_s: 0.0,
             }
         };
+        // Training worlds with the margin; selection (the judge below) on the ranges as written.
+        let training_worlds = spec.scenario.with_margin(c.randomize_margin).map_err(crate::env::EnvError::from)?;
         let mut slots = Vec::with_capacity(c.parallel_envs);
         for &next_index in &run.next_index {
-            slots.push(Slot { env: Env::new(spec.scenario.clone())?, next_index, episode: None });
+            slots.push(Slot { env: Env::new(training_worlds.clone())?, next_index, episode: None });
         }
         let progress = spec.show_progress.then(|| {
             let bar = indicatif::ProgressBar::new(c.episodes);

@@ -232,6 +232,14 @@ impl Scenario {
         Scenario { randomize: None, ..self.clone() }
     }
 
+    /// This scenario with its `[randomize]` ranges widened by `margin` ([`Randomization::widened`]),
+    /// checked like a scenario file: a widened extreme that gives an invalid world is refused by key.
+    pub fn with_margin(&self, margin: f32) -> Result<Scenario, ScenarioError> {
+        let widened = Scenario { randomize: self.randomize.as_ref().map(|r| r.widened(margin)), ..self.clone() };
+        widened.validate()?;
+        Ok(widened)
+    }
+
     /// The nominal world with the drawn values in place of its own.
     pub fn with_draw(&self, draw: &Draw) -> Scenario {
         self.with_values(draw.values.iter().map(|(k, &v)| (k.as_str(), v))).expect("randomised keys were checked by Scenario::validate")
