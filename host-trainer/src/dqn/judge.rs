@@ -47,8 +47,8 @@ impl Score {
 /// The worlds and segments networks are judged in.
 #[derive(Debug, Clone)]
 pub struct Judge {
-    /// The training scenario (every range at full width) and, when it is randomised and the
-    /// config asks for it, its nominal world.
+    /// The training scenario as written (every range at full width, without the training
+    /// margin) and, when it is randomised and the config asks for it, its nominal world.
     worlds: Vec<Scenario>,
     segments: Vec<Segment>,
 }
