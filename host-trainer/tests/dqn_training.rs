@@ -238,7 +238,7 @@ fn a_training_margin_that_gives_an_invalid_world_is_refused_by_key() {
     let dir = scratch_dir("margin-refused");
     let scenario = Scenario { randomize: Some(toml::from_str("[sphere]\nradius_m = [0.030, 0.040]").unwrap()), ..Scenario::default() };
     let trainer = |margin: f32| Trainer::new(TrainSpec { scenario: scenario.clone(), ..spec(DqnConfig { randomize_margin: margin, ..small_config(1) }, dir.clone(), false) });
-    // 8 widths of 10 mm: the smallest sphere would be 10 mm under nothing.
+    // Margin 8 takes 4 widths (40 mm) off the lower end: a radius of -10 mm.
     let message = trainer(8.0).err().expect("refused").to_string();
     assert!(message.contains("sphere.radius_m") && message.contains("must be a finite number > 0"), "{message}");
     assert!(trainer(0.2).is_ok(), "29-41 mm spheres are worlds to train on");

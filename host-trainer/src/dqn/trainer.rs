@@ -515,7 +515,7 @@ impl Trainer {
             }
         };
         // Training worlds with the margin; selection (the judge below) on the ranges as written.
-        let training_worlds = spec.scenario.with_margin(c.randomize_margin).map_err(crate::env::EnvError::from)?;
+        let training_worlds = spec.scenario.with_margin(c.randomize_margin);
         let mut slots = Vec::with_capacity(c.parallel_envs);
         for &next_index in &run.next_index {
             slots.push(Slot { env: Env::new(training_worlds.clone())?, next_index, episode: None });

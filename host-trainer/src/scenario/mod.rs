@@ -232,12 +232,11 @@ impl Scenario {
         Scenario { randomize: None, ..self.clone() }
     }
 
-    /// This scenario with its `[randomize]` ranges widened by `margin` ([`Randomization::widened`]),
-    /// checked like a scenario file: a widened extreme that gives an invalid world is refused by key.
-    pub fn with_margin(&self, margin: f32) -> Result<Scenario, ScenarioError> {
-        let widened = Scenario { randomize: self.randomize.as_ref().map(|r| r.widened(margin)), ..self.clone() };
-        widened.validate()?;
-        Ok(widened)
+    /// This scenario with its `[randomize]` ranges widened by `margin` ([`Randomization::widened`]).
+    /// Not checked here: [`crate::env::Env::new`] refuses, by key, a widened extreme that gives an
+    /// invalid world, as it does any scenario's.
+    pub fn with_margin(&self, margin: f32) -> Scenario {
+        Scenario { randomize: self.randomize.as_ref().map(|r| r.widened(margin)), ..self.clone() }
     }
 
     /// The nominal world with the drawn values in place of its own.
