@@ -545,10 +545,16 @@ mod tests {
         let bytes = float.encode().unwrap();
         let plain = Network::from_bytes(&bytes).unwrap();
         let blob = plain.transposed_weights().unwrap();
-        // Every layer after the first, input-major: value (i, j) of a part is weight j * d_in + i.
-        let expected: Vec<u8> = float.layers[1..]
+        // Every layer in tiles of TILE outputs: per tile, input i's weights for its outputs, input
+        // by input, zeros past d_out.
+        use crate::f32_kernel::TILE;
+        let expected: Vec<u8> = float
+            .layers
             .iter()
-            .flat_map(|l| (0..l.d_in).flat_map(move |i| (0..l.d_out).flat_map(move |j| l.weights[j * l.d_in + i].to_le_bytes())))
+            .flat_map(|l| {
+                let lines = (0..l.d_out.div_ceil(TILE)).flat_map(move |t| (0..l.d_in).map(move |i| (t, i)));
+                lines.flat_map(move |(t, i)| (t * TILE..(t + 1) * TILE).flat_map(move |j| if j < l.d_out { l.weights[j * l.d_in + i] } else { 0.0 }.to_le_bytes()))
+            })
             .collect();
         assert_eq!(blob, expected);
         let mut transposed = plain.clone();
@@ -560,7 +566,8 @@ mod tests {
         }
 
         let mut corrupted = blob.clone();
-        corrupted[4 * 7 * 5 + 4 * 3 + 1] ^= 1;
+        // Value 3 of the last layer, after the first two layers' single tiles.
+        corrupted[4 * TILE * (OBS_LEN * 10 + 7) + 4 * 3 + 1] ^= 1;
         let mut refused = plain.clone();
         assert_eq!(refused.attach_transposed(&blob[..blob.len() - 4]), Err(WeightsCopyError::Length { expected: blob.len(), found: blob.len() - 4 }));
         assert_eq!(refused.attach_transposed(&corrupted), Err(WeightsCopyError::Mismatch { layer: 2, index: 3 }));

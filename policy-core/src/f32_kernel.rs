@@ -7,8 +7,6 @@
 //! product, then the sum, exactly like `acc += w * x` in Rust, so the FPU kernel is bit-identical
 //! (the self-test compares every Q-value with the host's).
 
-use core::mem::MaybeUninit;
-
 use crate::weights::{MAX_WIDTH, f32_at};
 
 /// Partial sums per row.
@@ -64,145 +62,170 @@ fn matvec_rows(weights: &[u8], x: &[f32], out: &mut [f32]) {
     }
 }
 
-/// `matvec` over the weights input-major (`columns`: `x.len()` columns of `out.len()` f32, as
-/// little-endian bytes; see `Network::attach_transposed`), skipping the columns of inputs that
-/// are exactly zero, as most ReLU outputs are: their weights are never read. Output `j` is
-/// `dot_portable`'s sequence of f32 operations (input `i` into partial sum `i % LANES`, the
-/// tree, then the tail) minus the products w * ±0: a sum that starts at +0.0 never becomes -0.0
-/// under round-to-nearest, so adding ±0.0 never changes it, and the bits stay the same.
-/// Separate multiply and add (Rust never fuses them); vectorised over the outputs.
-/// Panics unless `columns` holds those columns and `x.len()`, `out.len()` are at most `MAX_WIDTH`.
-// Never inlined: its 16 KB of partial sums must not enlarge the stack frame of callers that never
-// take this path (the firmware, which attaches no columns).
-#[inline(never)]
-pub fn matvec_columns(columns: &[u8], x: &[f32], out: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if x86::has_avx512() {
-        // SAFETY: the CPU has AVX-512.
-        return unsafe { x86::matvec_columns_avx512(columns, x, out) };
-    }
-    matvec_columns_portable(columns, x, out)
+/// Outputs per tile of the columns layout: each input's weights for a tile's outputs fill one
+/// 64-byte line, and a tile's lines follow each other, so a tile is one stream of reads.
+pub const TILE: usize = 16;
+
+/// f32 values `matvec_columns` takes for a layer: `d_in` lines of `TILE` per tile of outputs,
+/// the last tile padded with zero weights.
+pub const fn columns_len(d_in: usize, d_out: usize) -> usize {
+    d_in * d_out.next_multiple_of(TILE)
 }
 
-/// Whether `matvec_columns` beats the row kernels on `x`: when at least 5/8 of it is zero, as
-/// the columns it does read come slower than rows. Measured on the host's Xeon, a 128 x 128
-/// layer from L2: as fast as rows at 55% zeros, 1.1 times as long at 50%, half as long at 80%;
-/// decisions of the stand-in network (about half its hidden inputs zero) took 6% longer than
-/// rows alone with the switch at 55%, 1-2% with it at 60-75%.
+/// `matvec` over the weights in tiles (`columns`: for each tile of `TILE` outputs, for each input
+/// in order, its weights for those outputs, as little-endian f32; see
+/// `Network::attach_transposed`), skipping inputs that are exactly zero where most are, as ReLU
+/// outputs often are: their weights are never read. Output `j` is `dot_portable`'s sequence of
+/// f32 operations (input `i` into partial sum `i % LANES`, the tree, then the tail) minus
+/// products w * ±0: a sum that starts at +0.0 never becomes -0.0 under round-to-nearest, so
+/// adding ±0.0 never changes it, and the bits stay the same. Separate multiply and add (Rust
+/// never fuses them), vectorised over a tile's outputs, so a partial sum's tree is done once per
+/// tile rather than once per output.
+/// Panics unless `columns` holds `columns_len(x.len(), out.len())` f32 and `x.len() <= MAX_WIDTH`.
+pub fn matvec_columns(columns: &[u8], x: &[f32], out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    match x86::simd() {
+        // SAFETY: each kernel only where its instructions were detected.
+        x86::Simd::Avx512 => return unsafe { x86::matvec_columns_avx512(columns, x, out) },
+        x86::Simd::Avx2 => return unsafe { x86::matvec_columns_avx2(columns, x, out) },
+        x86::Simd::Scalar => {}
+    }
+    matvec_columns_sparse::<1>(columns, x, out)
+}
+
+/// Whether `matvec_columns` beats the row kernels on `x`: always with AVX-512 (a tile's 16
+/// partial sums in 16 registers); elsewhere when at least 5/8 of `x` is zero, as the columns
+/// it does read come slower than rows.
 pub fn columns_pay_off(x: &[f32]) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if x86::has_avx512() {
+        return true;
+    }
     8 * x.iter().filter(|&&x| x == 0.0).count() >= 5 * x.len()
 }
 
-/// `matvec_columns` for any target; inlined into the AVX-512 build of it.
+fn check_columns(columns: &[u8], x: &[f32], out: &[f32]) {
+    assert!(columns.len() == 4 * columns_len(x.len(), out.len()) && x.len() <= MAX_WIDTH, "matvec_columns: columns are not columns_len(x.len(), out.len()) f32, or x.len() > MAX_WIDTH");
+}
+
+/// `matvec_columns` over the nonzero inputs, lane by lane, `T` tiles at a time (independent
+/// chains of adds), then one at a time; inlined into each instruction set's build.
 #[inline(always)]
-pub fn matvec_columns_portable(columns: &[u8], x: &[f32], out: &mut [f32]) {
-    let d_out = out.len();
-    assert!(columns.len() == 4 * x.len() * d_out && x.len().max(d_out) <= MAX_WIDTH, "matvec_columns: columns are not x.len() columns of out.len() f32, both <= MAX_WIDTH");
-    // Which inputs are nonzero, 64 to a word, found without a branch per input (which are zero
-    // is unpredictable); then only those are visited, in order.
-    let mut nonzero = [0u64; MAX_WIDTH.div_ceil(64)];
-    for (word, x) in nonzero.iter_mut().zip(x.chunks(64)) {
-        *word = x.iter().enumerate().fold(0, |word, (b, &x)| word | ((x != 0.0) as u64) << b);
-    }
-    let nonzero = nonzero.iter().enumerate().flat_map(|(w, &word)| set_bits(word).map(move |b| 64 * w + b));
-    let mut storage = Rows([[MaybeUninit::uninit(); MAX_WIDTH]; LANES]);
-    let mut lanes = storage.0.each_mut().map(|row| Lane::Zero(&mut row[..d_out]));
-    // `out` holds the tail (the inputs after the last whole chunk) until the end.
-    out.fill(0.0);
-    let whole = x.len() / LANES * LANES;
-    for i in nonzero {
-        let x = x[i];
-        let column = &columns[4 * d_out * i..4 * d_out * (i + 1)];
-        let products = column.as_chunks::<4>().0.iter().map(|w| f32::from_le_bytes(*w) * x);
-        if i < whole {
-            lanes[i % LANES].add(products);
-        } else {
-            for (tail, p) in out.iter_mut().zip(products) {
-                *tail += p;
-            }
+pub fn matvec_columns_sparse<const T: usize>(columns: &[u8], x: &[f32], out: &mut [f32]) {
+    check_columns(columns, x, out);
+    let (weights, lanes) = (columns.as_chunks::<4>().0, LaneInputs::new(x));
+    let first = out.len() / (T * TILE) * T;
+    let mut groups = out.chunks_exact_mut(T * TILE);
+    for (g, y) in (&mut groups).enumerate() {
+        let sums = tiles::<T>(weights, x, T * g, &lanes);
+        for (y, sums) in y.chunks_exact_mut(TILE).zip(&sums) {
+            y.copy_from_slice(sums);
         }
     }
-    // `dot_portable`'s tree.
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for k in 0..width {
-            let high = lanes[k + width].take();
-            lanes[k] = lanes[k].take().plus(high);
-        }
-    }
-    // Partial sum 0 plus the tail (tail + sum is sum + tail, bit for bit).
-    if let Lane::Sums(sums) = &lanes[0] {
-        for (y, sum) in out.iter_mut().zip(sums.iter()) {
-            *y += sum;
-        }
+    for (t, y) in groups.into_remainder().chunks_mut(TILE).enumerate() {
+        let [sums] = tiles::<1>(weights, x, first + t, &lanes);
+        y.copy_from_slice(&sums[..y.len()]);
     }
 }
 
-/// The positions of `word`'s set bits, lowest first.
+/// The nonzero inputs of the whole chunks, lane by lane: bit `c` of lane `k`'s mask is set when
+/// input `c * LANES + k` is not zero. Built without a branch per input (which are zero is
+/// unpredictable), vectorised over the lanes.
+struct LaneInputs {
+    masks: [u16; LANES],
+}
+
+const _: () = assert!(MAX_WIDTH / LANES <= 16, "a lane's chunks fit a u16 mask");
+
+impl LaneInputs {
+    #[inline(always)]
+    fn new(x: &[f32]) -> Self {
+        let mut masks = [0u16; LANES];
+        for (c, chunk) in x.as_chunks::<LANES>().0.iter().enumerate() {
+            for (mask, &x) in masks.iter_mut().zip(chunk) {
+                *mask |= u16::from(x != 0.0) << c;
+            }
+        }
+        Self { masks }
+    }
+
+    /// Lane `k`'s nonzero inputs, in order.
+    #[inline(always)]
+    fn lane(&self, k: usize) -> impl Iterator<Item = usize> {
+        let mut mask = self.masks[k];
+        core::iter::from_fn(move || {
+            let chunk = (mask != 0).then(|| mask.trailing_zeros() as usize);
+            mask &= mask.wrapping_sub(1);
+            chunk.map(|c| c * LANES + k)
+        })
+    }
+}
+
+type Tile = [f32; TILE];
+
+/// Tiles `first..first + T`: per lane, its nonzero inputs' products summed in order;
+/// `dot_portable`'s tree over the lanes, each lane summed where the tree takes it (so the
+/// partial sums stay in registers); then the tail.
 #[inline(always)]
-fn set_bits(mut word: u64) -> impl Iterator<Item = usize> {
-    core::iter::from_fn(move || {
-        let bit = (word != 0).then(|| word.trailing_zeros() as usize);
-        word &= word.wrapping_sub(1);
-        bit
-    })
+fn tiles<const T: usize>(weights: &[[u8; 4]], x: &[f32], first: usize, lanes: &LaneInputs) -> [Tile; T] {
+    const _: () = assert!(LANES == 16, "the tree is written out for 16 partial sums");
+    // Macros, not closures: closures of this big are not inlined, and their arrays travel
+    // through memory.
+    macro_rules! lane {
+        ($k:expr) => {
+            lane_sum::<T>(weights, x, first, lanes.lane($k))
+        };
+    }
+    macro_rules! a {
+        ($k:expr) => {
+            plus(lane!($k), lane!($k + 8))
+        };
+    }
+    macro_rules! b {
+        ($k:expr) => {
+            plus(a!($k), a!($k + 4))
+        };
+    }
+    macro_rules! c {
+        ($k:expr) => {
+            plus(b!($k), b!($k + 2))
+        };
+    }
+    let tail = lane_sum::<T>(weights, x, first, x.len() / LANES * LANES..x.len());
+    plus(plus(c!(0), c!(1)), tail)
 }
 
-/// The lanes' storage, in whole 64-byte lines: vector loads and stores that straddle two lines
-/// cost twice.
-#[repr(align(64))]
-struct Rows([[MaybeUninit<f32>; MAX_WIDTH]; LANES]);
-
-/// One partial sum of every output. Rows are not zeroed in advance: a lane is +0.0 until its
-/// first product p arrives, which `dot_portable`'s first add (0.0 + p) then writes.
-enum Lane<'a> {
-    Zero(&'a mut [MaybeUninit<f32>]),
-    Sums(&'a mut [f32]),
+/// The products of `inputs` summed in order, from +0.0.
+#[inline(always)]
+fn lane_sum<const T: usize>(weights: &[[u8; 4]], x: &[f32], first: usize, inputs: impl Iterator<Item = usize>) -> [Tile; T] {
+    let mut sum = [[0.0; TILE]; T];
+    for i in inputs {
+        sum = plus_products(sum, weights, x.len(), first, i, x[i]);
+    }
+    sum
 }
 
-impl<'a> Lane<'a> {
-    #[inline(always)]
-    fn take(&mut self) -> Self {
-        core::mem::replace(self, Lane::Zero(&mut []))
-    }
-
-    /// Adds one product per output.
-    #[inline(always)]
-    fn add(&mut self, products: impl ExactSizeIterator<Item = f32>) {
-        match self.take() {
-            Lane::Sums(sums) => {
-                for (sum, p) in sums.iter_mut().zip(products) {
-                    *sum += p;
-                }
-                *self = Lane::Sums(sums);
-            }
-            Lane::Zero(row) => {
-                assert!(products.len() == row.len(), "one product per output");
-                for (sum, p) in row.iter_mut().zip(products) {
-                    sum.write(0.0 + p);
-                }
-                // SAFETY: every element of `row` was written just now.
-                *self = Lane::Sums(unsafe { row.assume_init_mut() });
-            }
+/// `sum + weights * x` over input `i`'s line in each of tiles `first..first + T`.
+#[inline(always)]
+fn plus_products<const T: usize>(mut sum: [Tile; T], weights: &[[u8; 4]], d_in: usize, first: usize, i: usize, x: f32) -> [Tile; T] {
+    for (t, sum) in sum.iter_mut().enumerate() {
+        let start = ((first + t) * d_in + i) * TILE;
+        let line = <&[[u8; 4]; TILE]>::try_from(&weights[start..start + TILE]).expect("a tile's line");
+        for (sum, w) in sum.iter_mut().zip(line) {
+            *sum += f32::from_le_bytes(*w) * x;
         }
     }
+    sum
+}
 
-    /// The tree's `self + other`, per output. A lane still at +0.0 leaves the other's sums as they
-    /// are: +0.0 + s = s for every sum s (never -0.0), so it is skipped.
-    #[inline(always)]
-    fn plus(self, other: Self) -> Self {
-        match (self, other) {
-            (Lane::Sums(sums), Lane::Sums(other)) => {
-                for (sum, other) in sums.iter_mut().zip(other.iter()) {
-                    *sum += other;
-                }
-                Lane::Sums(sums)
-            }
-            (Lane::Zero(_), other) => other,
-            (lane, Lane::Zero(_)) => lane,
+#[inline(always)]
+fn plus<const T: usize>(mut a: [Tile; T], b: [Tile; T]) -> [Tile; T] {
+    for (a, b) in a.iter_mut().zip(b) {
+        for (a, b) in a.iter_mut().zip(b) {
+            *a += b;
         }
     }
+    a
 }
 
 /// The dot product of one row with the fastest one-row kernel this target has.
@@ -221,7 +244,7 @@ pub fn dot(row: &[u8], x: &[f32]) -> f32 {
 /// `dot_portable`'s, so every output is the same sequence of f32 operations, bit for bit.
 #[cfg(target_arch = "x86_64")]
 pub mod x86 {
-    use super::LANES;
+    use super::{LANES, TILE};
     use crate::weights::{MAX_WIDTH, f32_at};
     use core::arch::x86_64::*;
     use core::sync::atomic::{AtomicU8, Ordering};
@@ -236,14 +259,63 @@ pub mod x86 {
         }
     }
 
-    /// `matvec_columns` in 16-lane vectors: half the instructions of the AVX2 build, whose
-    /// decisions of the shipped policy took 1.17 times as long.
+    /// `matvec_columns` in AVX-512 registers: a mostly nonzero `x` a tile at a time over every
+    /// input (`tile_dense`), a mostly zero one over the nonzero inputs, four tiles at a time.
     ///
     /// # Safety
     /// Only where `has_avx512()`.
     #[target_feature(enable = "avx512f")]
     pub fn matvec_columns_avx512(columns: &[u8], x: &[f32], out: &mut [f32]) {
-        super::matvec_columns_portable(columns, x, out)
+        super::check_columns(columns, x, out);
+        let nonzero = x.iter().filter(|&&x| x != 0.0).count();
+        if 3 * nonzero < x.len() {
+            return super::matvec_columns_sparse::<4>(columns, x, out);
+        }
+        let columns = columns.as_ptr().cast::<f32>();
+        for (t, y) in out.chunks_mut(TILE).enumerate() {
+            // SAFETY: tile t's x.len() lines are within the columns (checked above).
+            let sums = unsafe { tile_dense(columns.wrapping_add(t * TILE * x.len()), x) };
+            y.copy_from_slice(&sums[..y.len()]);
+        }
+    }
+
+    /// One tile's outputs: partial sum k of all 16 in register k, over every input (zeros too:
+    /// w * ±0 leaves the bits, as in `matvec_columns`), so 16 independent chains of adds; then
+    /// `dot_portable`'s tree in registers, and the tail.
+    ///
+    /// # Safety
+    /// `tile` (unaligned f32) must hold `x.len()` lines of `TILE`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    unsafe fn tile_dense(tile: *const f32, x: &[f32]) -> [f32; TILE] {
+        // SAFETY: the caller's: input i's line is at TILE * i.
+        let products = |i: usize, x: f32| unsafe { _mm512_mul_ps(_mm512_loadu_ps(tile.add(TILE * i)), _mm512_set1_ps(x)) };
+        let mut s = [_mm512_setzero_ps(); LANES];
+        let (chunks, tail) = x.as_chunks::<LANES>();
+        for (c, chunk) in chunks.iter().enumerate() {
+            for (k, (s, &x)) in s.iter_mut().zip(chunk).enumerate() {
+                *s = _mm512_add_ps(*s, products(c * LANES + k, x));
+            }
+        }
+        let add = |a, b| _mm512_add_ps(a, b);
+        let s8: [__m512; 8] = core::array::from_fn(|k| add(s[k], s[k + 8]));
+        let s4: [__m512; 4] = core::array::from_fn(|k| add(s8[k], s8[k + 4]));
+        let lanes = add(add(s4[0], s4[2]), add(s4[1], s4[3]));
+        let whole = chunks.len() * LANES;
+        let tail = tail.iter().enumerate().fold(_mm512_setzero_ps(), |sum, (i, &x)| add(sum, products(whole + i, x)));
+        let mut y = [0.0; TILE];
+        // SAFETY: y holds TILE f32.
+        unsafe { _mm512_storeu_ps(y.as_mut_ptr(), add(lanes, tail)) };
+        y
+    }
+
+    /// `matvec_columns` over the nonzero inputs in AVX2 registers, two tiles at a time.
+    ///
+    /// # Safety
+    /// Only where `has_avx2()`.
+    #[target_feature(enable = "avx2")]
+    pub fn matvec_columns_avx2(columns: &[u8], x: &[f32], out: &mut [f32]) {
+        super::matvec_columns_sparse::<2>(columns, x, out)
     }
 
     /// The widest kernels of this module and of `int8_kernel` that this CPU and its OS run.

@@ -67,9 +67,10 @@ enum WeightsCopy {
     /// The int8 hidden layers' weights as little-endian i16, each layer padded to 4 bytes: a
     /// Cortex-M4's SMLAD multiplies them in pairs as they lie (`Network::attach_widened`).
     Widened,
-    /// The f32 weights of every layer after the first, input-major (column `i` = input `i`'s
-    /// weight for each output): the host skips the columns of zero ReLU outputs
-    /// (`Network::attach_transposed`). The first layer's inputs are dense, so its rows stay.
+    /// The f32 weights of every layer input-major in tiles of `f32_kernel::TILE` outputs (per
+    /// tile, input `i`'s weights for its outputs, input by input; the last tile padded with
+    /// zeros): the host skips the inputs that are zero and sums a tile's outputs side by side
+    /// (`Network::attach_transposed`).
     Transposed,
 }
 
@@ -85,7 +86,7 @@ impl WeightsCopy {
     fn layers(self, count: usize) -> core::ops::Range<usize> {
         match self {
             Self::Widened => 0..count - 1,
-            Self::Transposed => 1..count,
+            Self::Transposed => 0..count,
         }
     }
 
@@ -97,9 +98,17 @@ impl WeightsCopy {
         }
     }
 
-    /// Bytes of `layer`'s part of the blob: its weights, then zeros to a 4-byte boundary.
+    /// Values in `layer`'s part of the blob.
+    fn values(self, layer: &Layer) -> usize {
+        match self {
+            Self::Widened => layer.d_in * layer.d_out,
+            Self::Transposed => crate::f32_kernel::columns_len(layer.d_in, layer.d_out),
+        }
+    }
+
+    /// Bytes of `layer`'s part of the blob: its values, then zeros to a 4-byte boundary.
     fn part_len(self, layer: &Layer) -> usize {
-        (self.value_len() * layer.d_in * layer.d_out).next_multiple_of(4)
+        (self.value_len() * self.values(layer)).next_multiple_of(4)
     }
 
     /// Word `w` (bytes 4w..4w + 4) of `layer`'s part.
@@ -111,8 +120,10 @@ impl WeightsCopy {
                 [a, b, c, d]
             }
             Self::Transposed => {
-                let (input, output) = (w / layer.d_out, w % layer.d_out);
-                layer.weights.as_chunks::<4>().0[output * layer.d_in + input]
+                use crate::f32_kernel::TILE;
+                let (tile, line) = (w / (TILE * layer.d_in), w % (TILE * layer.d_in));
+                let (input, output) = (line / TILE, tile * TILE + line % TILE);
+                if output < layer.d_out { layer.weights.as_chunks::<4>().0[output * layer.d_in + input] } else { [0; 4] }
             }
         }
     }
@@ -313,7 +324,7 @@ impl<'a> Network<'a> {
                     return Err(WeightsCopyError::Mismatch { layer: l, index: (4 * w + byte) / copy.value_len() });
                 }
             }
-            let _ = parts.push(&part[..copy.value_len() * layer.d_in * layer.d_out]);
+            let _ = parts.push(&part[..copy.value_len() * copy.values(layer)]);
             rest = next;
         }
         for (layer, part) in self.layers[copied].iter_mut().zip(parts) {
@@ -397,21 +408,34 @@ impl<'a> Network<'a> {
     /// The inputs normalised in order, seen in the mirror if `mirrored`: a sign per field cycled
     /// over the stack, so no branch or division per input (Cortex-M0 has no divide instruction).
     fn normalised<'i>(&'i self, input: &'i [f32], mirrored: bool) -> impl Iterator<Item = f32> + 'i {
-        input.iter().zip(input_signs(mirrored).iter().cycle()).enumerate().map(move |(i, (&raw, sign))| {
-            let (offset, scale) = self.normalisation(i);
-            // The sign is +-1: flipping the sign bit is the product, bit for bit, without a
-            // soft-float multiply on the Cortex-M0 and without a branch anywhere.
-            let seen = f32::from_bits(raw.to_bits() ^ (sign.to_bits() & SIGN_BIT));
-            (seen - offset) * scale
-        })
+        input.iter().zip(input_signs(mirrored).iter().cycle()).enumerate().map(move |(i, (&raw, &sign))| self.normalise(i, raw, sign))
+    }
+
+    /// `normalised` written into `out`, frame by frame: a loop the compiler unrolls, where the
+    /// cycled iterator costs a branch per input (a tenth of an f32 decision on the host).
+    fn normalise_into(&self, input: &[f32], mirrored: bool, out: &mut [f32]) {
+        let signs = input_signs(mirrored);
+        for (f, (out, input)) in out.chunks_mut(OBS_LEN).zip(input.chunks(OBS_LEN)).enumerate() {
+            for (j, ((x, &raw), &sign)) in out.iter_mut().zip(input).zip(signs).enumerate() {
+                *x = self.normalise(f * OBS_LEN + j, raw, sign);
+            }
+        }
+    }
+
+    /// Raw input `i` seen with `sign` (+-1), normalised.
+    #[inline(always)]
+    fn normalise(&self, i: usize, raw: f32, sign: f32) -> f32 {
+        let (offset, scale) = self.normalisation(i);
+        // The sign is +-1: flipping the sign bit is the product, bit for bit, without a
+        // soft-float multiply on the Cortex-M0 and without a branch anywhere.
+        let seen = f32::from_bits(raw.to_bits() ^ (sign.to_bits() & SIGN_BIT));
+        (seen - offset) * scale
     }
 
     fn forward_f32(&self, input: &[f32], mirrored: bool) -> [f32; N_ACTIONS] {
         let mut a = [0.0f32; MAX_WIDTH];
         let mut b = [0.0f32; MAX_WIDTH];
-        for (x, value) in a.iter_mut().zip(self.normalised(input, mirrored)) {
-            *x = value;
-        }
+        self.normalise_into(input, mirrored, &mut a[..input.len()]);
         // Each layer reads `x` and writes `y`; swapping the references, not the arrays.
         let (mut x, mut y) = (&mut a, &mut b);
         let last = self.layers.len() - 1;

@@ -1,6 +1,6 @@
 //! The column kernel (`Network::attach_transposed`) against `dot_portable`, bit for bit.
 
-use policy_core::f32_kernel::{self, dot_portable};
+use policy_core::f32_kernel::{self, TILE, dot_portable};
 use policy_core::stand_in::Rng;
 use policy_core::weights::MAX_WIDTH;
 use proptest::prelude::*;
@@ -10,11 +10,17 @@ type Kernel = fn(&[u8], &[f32], &mut [f32]);
 /// Every build of the column kernel this machine runs.
 fn kernels() -> Vec<(&'static str, Kernel)> {
     #[allow(unused_mut)]
-    let mut kernels: Vec<(&'static str, Kernel)> = vec![("matvec_columns", f32_kernel::matvec_columns), ("portable", f32_kernel::matvec_columns_portable)];
+    let mut kernels: Vec<(&'static str, Kernel)> =
+        vec![("matvec_columns", f32_kernel::matvec_columns), ("portable", f32_kernel::matvec_columns_sparse::<1>), ("three tiles", f32_kernel::matvec_columns_sparse::<3>)];
     #[cfg(target_arch = "x86_64")]
-    if f32_kernel::x86::has_avx512() {
-        // SAFETY: AVX-512 was detected.
-        kernels.push(("avx512", |c, x, out| unsafe { f32_kernel::x86::matvec_columns_avx512(c, x, out) }));
+    {
+        // SAFETY: each kernel only where its instructions were detected.
+        if f32_kernel::x86::has_avx2() {
+            kernels.push(("avx2", |c, x, out| unsafe { f32_kernel::x86::matvec_columns_avx2(c, x, out) }));
+        }
+        if f32_kernel::x86::has_avx512() {
+            kernels.push(("avx512", |c, x, out| unsafe { f32_kernel::x86::matvec_columns_avx512(c, x, out) }));
+        }
     }
     kernels
 }
@@ -51,7 +57,13 @@ proptest! {
         let mut rng = Rng::new(seed);
         let x = values(&mut rng, d_in, zeros);
         let weights = values(&mut rng, d_in * d_out, 0.05);
-        let columns: Vec<u8> = (0..d_in).flat_map(|i| (0..d_out).map(move |j| (i, j))).flat_map(|(i, j)| weights[j * d_in + i].to_le_bytes()).collect();
+        // Per tile of TILE outputs, input by input, its weights for them; zeros past d_out.
+        let tiles = d_out.div_ceil(TILE);
+        let columns: Vec<u8> = (0..tiles * d_in * TILE)
+            .map(|w| (w / (TILE * d_in) * TILE + w % TILE, w % (TILE * d_in) / TILE))
+            .flat_map(|(j, i)| if j < d_out { weights[j * d_in + i] } else { 0.0 }.to_le_bytes())
+            .collect();
+        prop_assert_eq!(columns.len(), 4 * f32_kernel::columns_len(d_in, d_out));
         let mut buffer = vec![0u8; columns.len() + offset];
         buffer[offset..].copy_from_slice(&columns);
         let rows: Vec<u8> = weights.iter().flat_map(|w| w.to_le_bytes()).collect();
