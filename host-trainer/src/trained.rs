@@ -45,7 +45,8 @@ impl PolicyFile {
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         let invalid = |source| TrainedPolicyError::Invalid { path: shown.clone(), source };
         let mut network = Network::from_bytes(bytes).map_err(invalid)?;
-        // f32 only: the same bits, faster (hidden layers skip the weights of zero ReLU outputs).
+        // f32 only: the same bits, faster (a tile's outputs summed side by side; inputs that are
+        // zero, as most ReLU outputs are, skipped).
         if let Ok(transposed) = network.transposed_weights() {
             let transposed: &'static [u8] = Box::leak(transposed.into_boxed_slice());
             network.attach_transposed(transposed).expect("the copy was built from this network");

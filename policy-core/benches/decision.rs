@@ -87,7 +87,17 @@ fn layer_kernels(c: &mut Criterion) {
     // The tiles: per 16 outputs, input by input, its 16 weights.
     let tile = f32_kernel::TILE;
     let columns_f32: Vec<u8> = (0..D_IN * D_OUT).flat_map(|w| weights_f32[4 * ((w / (tile * D_IN) * tile + w % tile) * D_IN + w % (tile * D_IN) / tile)..][..4].to_vec()).collect();
-    group.bench_function("f32_columns", |b| b.iter(|| f32_kernel::matvec_columns(black_box(&columns_f32), &x_f32, &mut out_f32)));
+    // The columns on dense inputs and on inputs 5/8 zero (`columns_pay_off`'s switch without AVX-512).
+    let x_sparse: Vec<f32> = x_f32.iter().enumerate().map(|(i, &x)| if i % 8 < 5 { 0.0 } else { x }).collect();
+    for (name, x) in [("dense", &x_f32), ("5/8_zero", &x_sparse)] {
+        group.bench_function(format!("f32_columns_{name}"), |b| b.iter(|| f32_kernel::matvec_columns(black_box(&columns_f32), x, &mut out_f32)));
+        if avx2 {
+            group.bench_function(format!("f32_columns_avx2_{name}"), |b| b.iter(|| unsafe { f32_x86::matvec_columns_avx2(black_box(&columns_f32), x, &mut out_f32) }));
+        }
+    }
+    if avx2 {
+        group.bench_function("f32_avx2_5/8_zero", |b| b.iter(|| unsafe { f32_x86::matvec_avx2(black_box(&weights_f32), &x_sparse, &mut out_f32) }));
+    }
     group.bench_function("int8_portable", |b| b.iter(|| int8_kernel::matvec_portable(black_box(&weights_int8), &x_int8, &mut out_int8)));
     if avx2 {
         group.bench_function("int8_avx2", |b| b.iter(|| unsafe { int8_x86::matvec_avx2(black_box(&weights_int8), &x_int8, &mut out_int8) }));

@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use policy_core::{N_ACTIONS, Observation, Policy, STACK_LEN};
+use policy_core::{N_ACTIONS, Network, Observation, Policy, STACK_LEN};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -18,8 +18,9 @@ pub struct DqnBench {
     /// One DQN update (target forward, online forward and backward, Adam step), batch 64.
     pub update_ms_batch64: f64,
     pub update_ms_batch256: f64,
-    /// One decision of the deployed path: push an observation on policy-core's `StateStack`
-    /// and run its f32 forward pass (`Policy::act`) through the paper's 130-128x4-9 network.
+    /// One decision of the host's deployed path: push an observation on policy-core's
+    /// `StateStack` and run its f32 forward pass (`Policy::act`) through the paper's 130-128x4-9
+    /// network, with the tiled copy of its weights attached as `PolicyFile::load` does.
     pub decision_us: f64,
 }
 
@@ -52,8 +53,14 @@ pub fn measure() -> DqnBench {
     let update_ms_batch64 = update_ms(64);
     let update_ms_batch256 = update_ms(256);
     let bytes = agent.export(STACK_LEN).encode().unwrap_or_default();
-    let decision_us = match Policy::<STACK_LEN>::from_bytes(&bytes) {
-        Ok(mut policy) => {
+    let network = Network::from_bytes(&bytes).ok();
+    let tiles = network.as_ref().and_then(|network| network.transposed_weights().ok()).unwrap_or_default();
+    let policy = network.and_then(|mut network| {
+        network.attach_transposed(&tiles).ok()?;
+        Policy::<STACK_LEN>::new(network).ok()
+    });
+    let decision_us = match policy {
+        Some(mut policy) => {
             let observations: Vec<Observation> =
                 (0..64).map(|_| Observation::from_array(core::array::from_fn(|_| rng.random_range(-0.5..0.5)))).collect();
             let decisions = 20_000;
@@ -65,7 +72,7 @@ pub fn measure() -> DqnBench {
             std::hint::black_box(checksum);
             t.elapsed().as_secs_f64() * 1e6 / decisions as f64
         }
-        Err(_) => f64::NAN,
+        None => f64::NAN,
     };
     DqnBench { update_ms_batch64, update_ms_batch256, decision_us }
 }
