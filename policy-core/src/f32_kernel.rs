@@ -259,8 +259,10 @@ pub mod x86 {
         }
     }
 
-    /// `matvec_columns` in AVX-512 registers: a mostly nonzero `x` a tile at a time over every
-    /// input (`tile_dense`), a mostly zero one over the nonzero inputs, four tiles at a time.
+    /// `matvec_columns` in AVX-512 registers: an `x` with at least a third of its inputs nonzero
+    /// a tile at a time over every input (`tile_dense`), a sparser one over the nonzero inputs,
+    /// four tiles at a time. The switch at a half, a third, a quarter and an eighth nonzero gave
+    /// decisions of the shipped policy of 2.41, 2.03, 2.13 and 2.36 us (one quiet criterion run each).
     ///
     /// # Safety
     /// Only where `has_avx512()`.

@@ -283,11 +283,12 @@ impl<'a> Network<'a> {
         self.weights_copy(WeightsCopy::Transposed)
     }
 
-    /// Multiplies the f32 layers after the first with `blob` (from
-    /// [`Network::transposed_weights`]: their weights input-major, as many bytes again), skipping
-    /// the weights of inputs that are exactly zero: most ReLU outputs are, so a decision reads far
-    /// fewer weights. The results stay bit-identical (see `f32_kernel::matvec_columns`); every
-    /// value is checked against the file, and on a refusal nothing is attached.
+    /// Multiplies the f32 layers with `blob` (from [`Network::transposed_weights`]: their weights
+    /// in tiles of 16 outputs, about as many bytes again): a tile's outputs are summed side by
+    /// side, and the weights of inputs that are exactly zero (most ReLU outputs are) are skipped.
+    /// The results stay bit-identical (see `f32_kernel::matvec_columns`); every value is checked
+    /// against the file, and on a refusal nothing is attached. Only builds with `alloc` (the
+    /// host's) read the copy: without it the firmware links no column kernel.
     pub fn attach_transposed(&mut self, blob: &'a [u8]) -> Result<(), WeightsCopyError> {
         self.attach_copy(WeightsCopy::Transposed, blob)
     }
@@ -441,8 +442,9 @@ impl<'a> Network<'a> {
         let last = self.layers.len() - 1;
         for (l, layer) in self.layers.iter().enumerate() {
             let (inputs, z) = (&x[..layer.d_in], &mut y[..layer.d_out]);
-            // Both give the same bits: the columns where they are faster.
-            if !layer.copy.is_empty() && crate::f32_kernel::columns_pay_off(inputs) {
+            // Both give the same bits: the columns where they are faster. Host builds only (the
+            // copy is attached with `alloc`): the firmware is spared 20 KB of flash it never runs.
+            if cfg!(feature = "alloc") && !layer.copy.is_empty() && crate::f32_kernel::columns_pay_off(inputs) {
                 crate::f32_kernel::matvec_columns(layer.copy, inputs, z);
             } else {
                 crate::f32_kernel::matvec(layer.weights, inputs, z);
