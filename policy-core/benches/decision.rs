@@ -84,9 +84,13 @@ fn layer_kernels(c: &mut Criterion) {
     if avx512 {
         group.bench_function("f32_avx512", |b| b.iter(|| unsafe { f32_x86::matvec_avx512(black_box(&weights_f32), &x_f32, &mut out_f32) }));
     }
-    // The tiles: per 16 outputs, input by input, its 16 weights.
-    let tile = f32_kernel::TILE;
-    let columns_f32: Vec<u8> = (0..D_IN * D_OUT).flat_map(|w| weights_f32[4 * ((w / (tile * D_IN) * tile + w % tile) * D_IN + w % (tile * D_IN) / tile)..][..4].to_vec()).collect();
+    // D_OUT is whole tiles: no padding.
+    let columns_f32: Vec<u8> = (0..f32_kernel::columns_len(D_IN, D_OUT))
+        .flat_map(|v| {
+            let (output, input) = f32_kernel::column_value(D_IN, v);
+            weights_f32[4 * (output * D_IN + input)..][..4].to_vec()
+        })
+        .collect();
     // The columns on dense inputs and on inputs 5/8 zero (`columns_pay_off`'s switch without AVX-512).
     let x_sparse: Vec<f32> = x_f32.iter().enumerate().map(|(i, &x)| if i % 8 < 5 { 0.0 } else { x }).collect();
     for (name, x) in [("dense", &x_f32), ("5/8_zero", &x_sparse)] {

@@ -72,6 +72,13 @@ pub const fn columns_len(d_in: usize, d_out: usize) -> usize {
     d_in * d_out.next_multiple_of(TILE)
 }
 
+/// Value `v` of a layer's columns (`d_in` inputs): the output and input whose weight it holds.
+/// An output at or past the layer's `d_out` is the last tile's zero padding.
+pub const fn column_value(d_in: usize, v: usize) -> (usize, usize) {
+    let (tile, line) = (v / (TILE * d_in), v % (TILE * d_in));
+    (tile * TILE + line % TILE, line / TILE)
+}
+
 /// `matvec` over the weights in tiles (`columns`: for each tile of `TILE` outputs, for each input
 /// in order, its weights for those outputs, as little-endian f32; see
 /// `Network::attach_transposed`), skipping inputs that are exactly zero where most are, as ReLU

@@ -120,9 +120,7 @@ impl WeightsCopy {
                 [a, b, c, d]
             }
             Self::Transposed => {
-                use crate::f32_kernel::TILE;
-                let (tile, line) = (w / (TILE * layer.d_in), w % (TILE * layer.d_in));
-                let (input, output) = (line / TILE, tile * TILE + line % TILE);
+                let (output, input) = crate::f32_kernel::column_value(layer.d_in, w);
                 if output < layer.d_out { layer.weights.as_chunks::<4>().0[output * layer.d_in + input] } else { [0; 4] }
             }
         }
