@@ -9,7 +9,7 @@
 //! only on its world, segment and seed, whoever plays it, and one judgement is in flight at a
 //! time, so a seed still gives the same run.
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
 use policy_core::Network;
@@ -64,6 +64,16 @@ impl Judge {
         Ok(Self { worlds, segments: segments.to_vec() })
     }
 
+    /// One world's one segment per cell, world by world: the order of a score's rates.
+    fn cells(&self) -> usize {
+        self.worlds.len() * self.segments.len()
+    }
+
+    /// (world, segment) of a cell.
+    fn cell(&self, cell: usize) -> (usize, Segment) {
+        (cell / self.segments.len(), self.segments[cell % self.segments.len()])
+    }
+
     /// What the `world`-th world of the judgement is.
     fn world_kind(&self, world: usize) -> JudgedWorld {
         if world == 0 { JudgedWorld::Training } else { JudgedWorld::Nominal }
@@ -75,43 +85,92 @@ impl Judge {
         let judgement = Judgement::new(self.clone(), weights.to_vec(), starts_per_segment, seed)?;
         Ok(judgement.finish_here())
     }
+
+    /// [`Judge::score`], stopped as soon as `hopeless` says so of the best the network can still
+    /// reach (`hopeless` must hold of any score below one it holds of: a worse network is no
+    /// less hopeless). A network it does not hold of at the end is judged on every start.
+    /// The cells are played worst first by `earlier`, a score of the same cells (an earlier
+    /// judgement's); without one, in score order.
+    pub fn score_unless(&self, weights: &[u8], starts_per_segment: u32, seed: u64, earlier: Option<&Score>, hopeless: Hopeless) -> Result<Outcome, TrainError> {
+        let mut order: Vec<usize> = (0..self.cells()).collect();
+        if let Some(earlier) = earlier.filter(|e| e.rates.len() == self.cells()) {
+            order.sort_by(|&a, &b| earlier.rates[a].rate.total_cmp(&earlier.rates[b].rate));
+        }
+        let judgement = Judgement::in_order(self.clone(), weights.to_vec(), starts_per_segment, seed, order)?;
+        Ok(judgement.finish_unless(hopeless))
+    }
 }
 
+/// How a final judgement ended: every start played, or stopped once the network could no
+/// longer win.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Complete(Score),
+    /// After the first `episodes` jobs (in the judgement's fixed order) the best the network
+    /// could still reach, every start not played counted as a success, was hopeless.
+    Hopeless { best_possible: Score, episodes: u32 },
+}
+
+/// Whether a score, the best a network can still reach, could not win anything.
+pub type Hopeless<'a> = &'a (dyn Fn(&Score) -> bool + Sync);
+
 /// One judgement's episodes, shared by whoever plays them.
+///
+/// A cell is one world's one segment, in score order. The jobs play the cells one after the
+/// other in `order`, each cell's episodes in turn; a final judgement puts first the cells the
+/// network did worst in before, where a hopeless one shows it soonest (`Judge::score_unless`).
 struct Judgement {
     judge: Judge,
     weights: Vec<u8>,
     seed: u64,
     starts_per_segment: u32,
-    /// (world, segment, episode) in score order.
-    jobs: Vec<(usize, Segment, u32)>,
     /// The next job nobody has claimed.
     next: AtomicUsize,
     /// Per job: whether the episode succeeded, once played.
     succeeded: Vec<OnceLock<bool>>,
+    /// Set once the network is known to be hopeless: nobody claims another job.
+    given_up: AtomicBool,
+    /// The cells in the order they are played.
+    order: Vec<usize>,
 }
 
 impl Judgement {
+    /// A judgement playing the cells in score order.
     fn new(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64) -> Result<Self, TrainError> {
+        let order = (0..judge.cells()).collect();
+        Self::in_order(judge, weights, starts_per_segment, seed, order)
+    }
+
+    fn in_order(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64, order: Vec<usize>) -> Result<Self, TrainError> {
         TrainedController::new(Network::from_bytes(&weights).map_err(TrainError::Export)?).map_err(TrainError::Export)?;
-        let jobs: Vec<_> = (0..judge.worlds.len())
-            .flat_map(|world| judge.segments.iter().flat_map(move |&segment| (0..starts_per_segment).map(move |episode| (world, segment, episode))))
-            .collect();
-        let succeeded = jobs.iter().map(|_| OnceLock::new()).collect();
-        Ok(Self { judge, weights, seed, starts_per_segment, jobs, next: AtomicUsize::new(0), succeeded })
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert!(sorted.iter().copied().eq(0..judge.cells()), "the order {order:?} plays each of the {} cells once", judge.cells());
+        let jobs = judge.cells() * starts_per_segment as usize;
+        let succeeded = (0..jobs).map(|_| OnceLock::new()).collect();
+        Ok(Self { judge, weights, seed, starts_per_segment, next: AtomicUsize::new(0), succeeded, given_up: AtomicBool::new(false), order })
+    }
+
+    /// (cell, world, segment, episode) of job `i`.
+    fn job(&self, i: usize) -> (usize, usize, Segment, u32) {
+        let starts = self.starts_per_segment as usize;
+        let cell = self.order[i / starts];
+        let (world, segment) = self.judge.cell(cell);
+        (cell, world, segment, (i % starts) as u32)
     }
 
     fn done(&self) -> bool {
         self.succeeded.iter().all(|s| s.get().is_some())
     }
 
-    /// Plays the unclaimed jobs until there are none; with `sweep`, then also every job not
-    /// finished yet (claimed by a thread that may be slow to finish it: same result).
-    fn play(&self, sweep: bool) {
+    /// Plays the unclaimed jobs until there are none or the network is hopeless; with `sweep`,
+    /// then also every job not finished yet (claimed by a thread that may be slow to finish it:
+    /// same result).
+    fn play(&self, sweep: bool, hopeless: Option<Hopeless>) {
         let network = Network::from_bytes(&self.weights).expect("validated in Judgement::new");
         let mut envs: Vec<Option<Env>> = self.judge.worlds.iter().map(|_| None).collect();
         let mut play_job = |i: usize| {
-            let (world, segment, episode) = self.jobs[i];
+            let (_, world, segment, episode) = self.job(i);
             let scenario = &self.judge.worlds[world];
             let env = envs[world].get_or_insert_with(|| Env::new(scenario.clone()).expect("validated in Judge::new"));
             let mut controller = TrainedController::new(network.clone()).expect("validated in Judgement::new");
@@ -120,40 +179,72 @@ impl Judgement {
             // what issue 13's targets count.
             let must_go_over = scenario.randomize.is_none();
             let _ = self.succeeded[i].set(outcome.reached_goal() && (outcome.went_over || !must_go_over));
+            if let Some(hopeless) = hopeless {
+                if hopeless(&self.best_possible(self.played_prefix())) {
+                    self.given_up.store(true, Ordering::Relaxed);
+                }
+            }
         };
-        loop {
+        while !self.given_up.load(Ordering::Relaxed) {
             let i = self.next.fetch_add(1, Ordering::Relaxed);
-            if i >= self.jobs.len() {
+            if i >= self.succeeded.len() {
                 break;
             }
             play_job(i);
         }
-        if sweep {
-            (0..self.jobs.len()).filter(|&i| self.succeeded[i].get().is_none()).for_each(play_job);
+        if sweep && !self.given_up.load(Ordering::Relaxed) {
+            (0..self.succeeded.len()).filter(|&i| self.succeeded[i].get().is_none()).for_each(play_job);
         }
+    }
+
+    /// How many jobs from the first are played, without a gap.
+    fn played_prefix(&self) -> usize {
+        self.succeeded.iter().take_while(|s| s.get().is_some()).count()
+    }
+
+    /// The rates with the first `played` jobs as they went and every other one a success.
+    fn best_possible(&self, played: usize) -> Score {
+        self.rates(|i| i >= played || *self.succeeded[i].get().expect("a job of the played prefix"))
+    }
+
+    /// Each world's each segment's rate, job `i` counted a success if `succeeded(i)`.
+    fn rates(&self, succeeded: impl Fn(usize) -> bool) -> Score {
+        let mut successes = vec![0u32; self.judge.cells()];
+        for i in (0..self.succeeded.len()).filter(|&i| succeeded(i)) {
+            successes[self.job(i).0] += 1;
+        }
+        let rates = successes
+            .iter()
+            .enumerate()
+            .map(|(cell, &n)| {
+                let (world, segment) = self.judge.cell(cell);
+                SegmentRate { world: self.judge.world_kind(world), segment, rate: n as f32 / self.starts_per_segment as f32 }
+            })
+            .collect();
+        Score { rates }
     }
 
     /// Plays what is left on the calling thread and every thread of rayon's pool; the score.
     fn finish_here(&self) -> Score {
         if !self.done() {
-            rayon::broadcast(|_| self.play(true));
+            rayon::broadcast(|_| self.play(true, None));
         }
         self.score()
     }
 
     fn score(&self) -> Score {
-        let per_rate = self.starts_per_segment.max(1) as usize;
-        let rates = self
-            .succeeded
-            .chunks(per_rate)
-            .zip(self.jobs.chunks(per_rate))
-            .map(|(chunk, jobs)| {
-                let (world, segment, _) = jobs[0];
-                let rate = chunk.iter().filter(|s| *s.get().expect("every job played")).count() as f32 / self.starts_per_segment as f32;
-                SegmentRate { world: self.judge.world_kind(world), segment, rate }
-            })
-            .collect();
-        Score { rates }
+        self.rates(|i| *self.succeeded[i].get().expect("every job played"))
+    }
+
+    /// Plays until done or hopeless, here and on rayon's pool. The fewest jobs that show a
+    /// network hopeless depend only on the episodes' results, so the outcome is the same
+    /// however the threads went.
+    fn finish_unless(&self, hopeless: Hopeless) -> Outcome {
+        rayon::broadcast(|_| self.play(true, Some(hopeless)));
+        match (0..=self.played_prefix()).find(|&played| hopeless(&self.best_possible(played))) {
+            Some(played) => Outcome::Hopeless { best_possible: self.best_possible(played), episodes: played as u32 },
+            None => Outcome::Complete(self.score()),
+        }
     }
 }
 
@@ -186,7 +277,7 @@ impl BackgroundJudge {
         let judgement = Arc::new(Judgement::new(self.judge.clone(), weights, starts_per_segment, seed)?);
         for _ in 0..self.pool.current_num_threads() {
             let judgement = Arc::clone(&judgement);
-            self.pool.spawn(move || judgement.play(false));
+            self.pool.spawn(move || judgement.play(false, None));
         }
         self.pending = Some(judgement);
         Ok(())
@@ -270,6 +361,35 @@ mod tests {
             std::thread::sleep(std::time::Duration::from_millis(20));
         };
         assert_eq!(score, expected);
+    }
+
+    /// A judgement stopped once hopeless ends the same way however its threads went, after the
+    /// fewest episodes that show it, with figures no lower than the full judgement's; a network
+    /// that is not hopeless is judged on every start.
+    #[test]
+    fn a_hopeless_network_stops_after_the_fewest_episodes_that_show_it() {
+        let weights = shipped();
+        let full = plain_score(&weights, 6, 11);
+        let never: Hopeless = &|_| false;
+        assert_eq!(judge().score_unless(&weights, 6, 11, None, never).unwrap(), Outcome::Complete(full.clone()));
+        // Hopeless below a mean the full judgement does not reach but a perfect one does: it
+        // stops once a failure shows, at the latest at the last episode.
+        assert!(full.all_segments() < 1.0, "a start fails, so there is a bar between the full score and a perfect one");
+        let bar = (full.all_segments() + 1.0) / 2.0;
+        let hopeless: Hopeless = &|s| s.all_segments() < bar;
+        let judgement = Judgement::new(judge(), weights.clone(), 6, 11).unwrap();
+        let Outcome::Hopeless { best_possible, episodes } = judgement.finish_unless(hopeless) else { panic!("the bar is above the full score") };
+        assert!(hopeless(&best_possible) && !hopeless(&judgement.best_possible(episodes as usize - 1)), "stopped after the fewest episodes");
+        assert!(episodes < 24, "stopped early: {episodes} of 24 episodes");
+        // Worst cell first (training D3, where a start fails): hopeless within its 6 episodes.
+        let Outcome::Hopeless { episodes: worst_first, .. } = judge().score_unless(&weights, 6, 11, Some(&full), hopeless).unwrap() else { panic!("hopeless in any order") };
+        assert!(worst_first <= 6, "{worst_first} episodes with the worst cell first");
+        for (possible, actual) in best_possible.rates.iter().zip(&full.rates) {
+            assert_eq!((possible.world, possible.segment), (actual.world, actual.segment));
+            assert!(possible.rate >= actual.rate, "{possible} is the best that was still possible, {actual} what came");
+        }
+        let again = Judgement::new(judge(), weights.clone(), 6, 11).unwrap().finish_unless(hopeless);
+        assert_eq!(again, Outcome::Hopeless { best_possible, episodes }, "the same outcome again");
     }
 
     /// Idle-priority threads get almost nothing while normal ones keep every core busy: the

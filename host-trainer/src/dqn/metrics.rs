@@ -49,6 +49,10 @@ pub struct SelectionRecord {
     /// Each world's each segment: which one was the worst, and how the others did.
     #[serde(default)]
     pub rates: Vec<SegmentRate>,
+    /// A final judgement stopped after this many episodes, once the network could no longer
+    /// beat the best finalist; its figures are then the best it could still have reached.
+    #[serde(default)]
+    pub hopeless_after_episodes: Option<u32>,
 }
 
 /// Which network of an episode a selection judged.

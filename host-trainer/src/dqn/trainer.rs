@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use super::agent::Agent;
 use super::average::WeightAverage;
 use super::config::{DqnConfig, NormalisationKind};
-use super::judge::{BackgroundJudge, Judge, Score};
+use super::judge::{BackgroundJudge, Judge, Outcome, Score};
 use super::metrics::{EpisodeRecord, JudgedNetwork, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
@@ -764,7 +764,7 @@ impl Trainer {
         };
         let weights = network.encode().map_err(TrainError::Export)?;
         self.start_judging(weights.clone())?;
-        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN, rates: Vec::new() };
+        let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN, rates: Vec::new(), hopeless_after_episodes: None };
         self.run.judging = Some(Candidate { record, weights });
         Ok(())
     }
@@ -794,21 +794,30 @@ impl Trainer {
         self.log(&format!("{line} (best worst segment {best:.1}%)"));
     }
 
-    /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts.
+    /// The end of the run: every finalist on `final_starts_per_segment` fresh held-out starts,
+    /// best selection first. A finalist stops as soon as it cannot beat the best final so far
+    /// (its segments played worst first by its selection), which exports the same network as
+    /// judging every start would.
     fn judge_finalists(&mut self) -> Result<(), TrainError> {
         let c = self.spec.config.clone();
         let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
-        let mut finals = Vec::with_capacity(self.run.candidates.len());
+        let mut finals: Vec<SelectionRecord> = Vec::with_capacity(self.run.candidates.len());
         for candidate in &self.run.candidates {
-            let score = self.judge.judge().score(&candidate.weights, c.final_starts_per_segment, seed)?;
-            self.log(&format!(
-                "final judgement: episode {} ({:?}), {} on {} starts per segment",
-                candidate.record.episode,
-                candidate.record.network,
-                describe(&score),
-                c.final_starts_per_segment
-            ));
-            finals.push(scored(&candidate.record, score));
+            let best = finals.iter().filter(|f| f.hopeless_after_episodes.is_none()).max_by(|a, b| by_rank(a, b)).cloned();
+            let hopeless = |possible: &Score| best.as_ref().is_some_and(|best| by_rank(&scored(&candidate.record, possible.clone()), best).is_lt());
+            let earlier = Score { rates: candidate.record.rates.clone() };
+            let (record, how) = match self.judge.judge().score_unless(&candidate.weights, c.final_starts_per_segment, seed, Some(&earlier), &hopeless)? {
+                Outcome::Complete(score) => {
+                    let how = format!("{} on {} starts per segment", describe(&score), c.final_starts_per_segment);
+                    (scored(&candidate.record, score), how)
+                }
+                Outcome::Hopeless { best_possible, episodes } => {
+                    let how = format!("cannot win after {episodes} episodes: at best {}", describe(&best_possible));
+                    (SelectionRecord { hopeless_after_episodes: Some(episodes), ..scored(&candidate.record, best_possible) }, how)
+                }
+            };
+            self.log(&format!("final judgement: episode {} ({:?}), {how}", candidate.record.episode, candidate.record.network));
+            finals.push(record);
         }
         self.run.finals = finals;
         Ok(())
@@ -819,7 +828,7 @@ impl Trainer {
     fn exported(&self) -> Option<(&Candidate, &SelectionRecord)> {
         let (candidates, finals) = (&self.run.candidates, &self.run.finals);
         if finals.len() == candidates.len() {
-            candidates.iter().zip(finals).max_by(|a, b| by_rank(a.1, b.1))
+            candidates.iter().zip(finals).filter(|(_, f)| f.hopeless_after_episodes.is_none()).max_by(|a, b| by_rank(a.1, b.1))
         } else {
             candidates.first().map(|c| (c, &c.record))
         }
