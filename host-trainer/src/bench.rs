@@ -1,7 +1,8 @@
 //! `bench`: how fast the simulation runs, on 1 and 2 threads.
 //!
 //! The work is the random baseline's episodes (contacts of every kind: robot on sphere, tracks
-//! on ground), split over a rayon pool of the given size. `--peer mujoco` also times a MuJoCo
+//! on ground), split over a rayon pool of the given size, 1 and 2 threads in turn for a few
+//! rounds. `--peer mujoco` also times a MuJoCo
 //! model of the same scene ([`crate::peer`]) in rounds alternating with rapier's single thread.
 
 use std::path::PathBuf;
@@ -12,18 +13,29 @@ use serde::Serialize;
 use crate::baseline::Baseline;
 use crate::env::{EnvError, Segment};
 use crate::cli::{ScenarioArg, WriteError, write_json};
-use crate::episodes::run_episodes;
+use crate::episodes::{median, run_episodes};
 use crate::peer::{PeerBench, PeerError, PeerKind, PeerRound, PeerScene};
 use crate::scenario::{Scenario, ScenarioError};
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SimBench {
     pub threads: usize,
-    /// Control steps run, all threads together.
+    /// Control steps run in each round, all threads together.
     pub control_steps: u64,
+    /// The median of the rounds.
     pub control_steps_per_s: f64,
-    /// Simulated seconds per wall-clock second, all threads together.
+    /// Simulated seconds per wall-clock second, all threads together (the median round's).
     pub real_time_factor: f64,
+    /// Each round's, in order: 1 and 2 threads take turns, so a slow spell of a shared machine
+    /// hits both.
+    pub rounds_control_steps_per_s: Vec<f64>,
+}
+
+impl SimBench {
+    fn of_rounds(threads: usize, control_steps: u64, rounds_control_steps_per_s: Vec<f64>, control_step_s: f32) -> Self {
+        let control_steps_per_s = median(rounds_control_steps_per_s.iter().copied());
+        Self { threads, control_steps, control_steps_per_s, real_time_factor: control_steps_per_s * control_step_s as f64, rounds_control_steps_per_s }
+    }
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -31,6 +43,9 @@ pub struct BenchArgs {
     /// Episodes per segment and thread count (each up to task.max_steps control steps).
     #[arg(long, default_value_t = 8)]
     pub episodes_per_segment: u32,
+    /// Rounds of 1 and 2 threads in turn; medians are reported.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..))]
+    pub rounds: u32,
     #[command(flatten)]
     pub scenario: ScenarioArg,
     /// JSON file to write; an existing file keeps its other sections.
@@ -75,8 +90,26 @@ pub fn measure(scenario: &Scenario, threads: usize, episodes_per_segment: u32) -
     let outcomes = pool.install(|| run_episodes(scenario, &Segment::ALL, episodes_per_segment * threads as u32, 1, &factory))?;
     let wall_s = started.elapsed().as_secs_f64();
     let steps: u64 = outcomes.iter().map(|o| o.steps as u64).sum();
-    let control_steps_per_s = steps as f64 / wall_s;
-    Ok(SimBench { threads, control_steps: steps, control_steps_per_s, real_time_factor: control_steps_per_s * scenario.task.control_step_s as f64 })
+    Ok(SimBench::of_rounds(threads, steps, vec![steps as f64 / wall_s], scenario.task.control_step_s))
+}
+
+/// [`measure`] on 1 and 2 threads, in turn for `rounds` rounds.
+pub fn measure_scaling(scenario: &Scenario, rounds: u32, episodes_per_segment: u32) -> Result<[SimBench; 2], BenchError> {
+    let mut runs: [Vec<SimBench>; 2] = [Vec::new(), Vec::new()];
+    for _ in 0..rounds {
+        for (threads, runs) in [1, 2].into_iter().zip(&mut runs) {
+            runs.push(measure(scenario, threads, episodes_per_segment)?);
+        }
+    }
+    Ok(runs.map(|runs| {
+        let rounds = runs.iter().map(|r| r.control_steps_per_s).collect();
+        SimBench::of_rounds(runs[0].threads, runs[0].control_steps, rounds, scenario.task.control_step_s)
+    }))
+}
+
+/// The median over the rounds of 2 threads' speed over 1 thread's in the same round.
+pub fn median_speed_up(one: &SimBench, two: &SimBench) -> f64 {
+    median(two.rounds_control_steps_per_s.iter().zip(&one.rounds_control_steps_per_s).map(|(two, one)| two / one))
 }
 
 /// Alternates rapier's single-thread bench with the peer on as many physics steps, `rounds` times.
@@ -109,16 +142,15 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
             PeerScene::new(&scenario, 1000, 1).map_err(PeerError::from)?.write(path)?;
         }
     }
-    let results = [1, 2].map(|threads| measure(&scenario, threads, args.episodes_per_segment));
-    let mut sim = Vec::new();
-    for r in results {
-        let r = r?;
-        println!("sim threads {}: {:.0} control steps/s, real-time factor {:.0}", r.threads, r.control_steps_per_s, r.real_time_factor);
-        sim.push(r);
+    let sim = measure_scaling(&scenario, args.rounds, args.episodes_per_segment)?;
+    let rounds = |r: &[f64], unit: &str| r.iter().map(|v| format!("{v:.0}{unit}")).collect::<Vec<_>>().join(", ");
+    for r in &sim {
+        println!(
+            "sim threads {}: {:.0} control steps/s, real-time factor {:.0} (median of rounds: {})",
+            r.threads, r.control_steps_per_s, r.real_time_factor, rounds(&r.rounds_control_steps_per_s, "")
+        );
     }
-    if let [one, two] = sim.as_slice() {
-        println!("speed-up on 2 threads: {:.2}x", two.control_steps_per_s / one.control_steps_per_s);
-    }
+    println!("speed-up on 2 threads: {:.2}x (median of the rounds' ratios)", median_speed_up(&sim[0], &sim[1]));
     let peer = match args.peer {
         Some(kind) => {
             let p = measure_peer(&scenario, &args.python, args.peer_rounds, args.episodes_per_segment)?;

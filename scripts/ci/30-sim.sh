@@ -75,4 +75,6 @@ peer = json.load(open(sys.argv[1]))["peers"]["mujoco"]
 for key in ["us_per_physics_step", "rapier_us_per_physics_step", "ratio_rapier_to_peer", "mean_contacts"]:
     assert math.isfinite(peer[key]) and peer[key] > 0, (key, peer)
 assert peer["rounds"] == 3 and len(peer["per_round"]) == 3, peer
+for sim in json.load(open(sys.argv[1]))["sim"]:
+    assert len(sim["rounds_control_steps_per_s"]) == 3 and all(v > 0 for v in sim["rounds_control_steps_per_s"]), sim
 PY

@@ -89,12 +89,12 @@ impl Judge {
     /// [`Judge::score`], stopped as soon as `hopeless` says so of the best the network can still
     /// reach (`hopeless` must hold of any score below one it holds of: a worse network is no
     /// less hopeless). A network it does not hold of at the end is judged on every start.
-    /// The cells are played worst first by `earlier`, a score of the same cells (an earlier
+    /// The cells are played worst first by `hardest_first`, a score of the same cells (another
     /// judgement's); without one, in score order.
-    pub fn score_unless(&self, weights: &[u8], starts_per_segment: u32, seed: u64, earlier: Option<&Score>, hopeless: Hopeless) -> Result<Outcome, TrainError> {
+    pub fn score_unless(&self, weights: &[u8], starts_per_segment: u32, seed: u64, hardest_first: Option<&Score>, hopeless: Hopeless) -> Result<Outcome, TrainError> {
         let mut order: Vec<usize> = (0..self.cells()).collect();
-        if let Some(earlier) = earlier.filter(|e| e.rates.len() == self.cells()) {
-            order.sort_by(|&a, &b| earlier.rates[a].rate.total_cmp(&earlier.rates[b].rate));
+        if let Some(hardest) = hardest_first.filter(|h| h.rates.len() == self.cells()) {
+            order.sort_by(|&a, &b| hardest.rates[a].rate.total_cmp(&hardest.rates[b].rate));
         }
         let judgement = Judgement::in_order(self.clone(), weights.to_vec(), starts_per_segment, seed, order)?;
         Ok(judgement.finish_unless(hopeless))
