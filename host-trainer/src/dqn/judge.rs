@@ -118,7 +118,8 @@ pub type Hopeless<'a> = &'a (dyn Fn(&Score) -> bool + Sync);
 ///
 /// A cell is one world's one segment, in score order. The jobs play the cells one after the
 /// other in `order`, each cell's episodes in turn; a final judgement puts first the cells the
-/// network did worst in before, where a hopeless one shows it soonest (`Judge::score_unless`).
+/// best final so far did worst in, where a hopeless network shows it soonest
+/// (`Judge::score_unless`).
 struct Judgement {
     judge: Judge,
     weights: Vec<u8>,

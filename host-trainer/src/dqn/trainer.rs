@@ -798,8 +798,8 @@ impl Trainer {
     /// best selection first. A finalist stops as soon as it cannot beat the best final so far,
     /// which exports the same network as judging every start would. It plays first the segments
     /// that best final did worst in: the hard ones for every network (training D3 usually). Its
-    /// own selection, on 30 starts, named them less well: in the shipped run, stopping on that
-    /// order saved 561 of 4,000 episodes.
+    /// own selection, on 30 starts, named them less well: the shipped run's final judgement
+    /// plays 3,439 of its 4,000 episodes in that order, 1,852 in this one.
     fn judge_finalists(&mut self) -> Result<(), TrainError> {
         let c = self.spec.config.clone();
         let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
