@@ -143,11 +143,11 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
         }
     }
     let sim = measure_scaling(&scenario, args.rounds, args.episodes_per_segment)?;
-    let rounds = |r: &[f64], unit: &str| r.iter().map(|v| format!("{v:.0}{unit}")).collect::<Vec<_>>().join(", ");
+    let rounds = |r: &[f64]| r.iter().map(|v| format!("{v:.0}")).collect::<Vec<_>>().join(", ");
     for r in &sim {
         println!(
             "sim threads {}: {:.0} control steps/s, real-time factor {:.0} (median of rounds: {})",
-            r.threads, r.control_steps_per_s, r.real_time_factor, rounds(&r.rounds_control_steps_per_s, "")
+            r.threads, r.control_steps_per_s, r.real_time_factor, rounds(&r.rounds_control_steps_per_s)
         );
     }
     println!("speed-up on 2 threads: {:.2}x (median of the rounds' ratios)", median_speed_up(&sim[0], &sim[1]));
