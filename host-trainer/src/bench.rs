@@ -150,7 +150,8 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
             r.threads, r.control_steps_per_s, r.real_time_factor, rounds(&r.rounds_control_steps_per_s)
         );
     }
-    println!("speed-up on 2 threads: {:.2}x (median of the rounds' ratios)", median_speed_up(&sim[0], &sim[1]));
+    let speed_up = median_speed_up(&sim[0], &sim[1]);
+    println!("speed-up on 2 threads: {speed_up:.2}x (median of the rounds' ratios)");
     let peer = match args.peer {
         Some(kind) => {
             let p = measure_peer(&scenario, &args.python, args.peer_rounds, args.episodes_per_segment)?;
@@ -179,6 +180,7 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
         };
         let unwritable = |e: serde_json::Error| WriteError { path: path.clone(), source: std::io::Error::other(e) };
         doc.insert("sim".into(), serde_json::to_value(&sim).map_err(unwritable)?);
+        doc.insert("sim_two_thread_speed_up".into(), speed_up.into());
         doc.insert("dqn".into(), serde_json::to_value(dqn).map_err(unwritable)?);
         if let Some((kind, p)) = peer {
             let peers = doc.entry("peers").or_insert_with(|| serde_json::Value::Object(serde_json::Map::new()));

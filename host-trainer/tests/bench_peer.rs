@@ -44,10 +44,14 @@ fn the_peer_steps_the_scene_and_reports_it() {
 fn bench_writes_the_peers_section_beside_sim() {
     let json = scratch("bench.json");
     let _ = std::fs::remove_file(&json);
-    let out = bench(&["--peer", "mujoco", "--peer-rounds", "1", "--episodes-per-segment", "1", "--json", json.to_str().unwrap()]);
+    let out = bench(&["--peer", "mujoco", "--peer-rounds", "1", "--rounds", "1", "--episodes-per-segment", "1", "--json", json.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let doc: Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(doc["sim"].is_array() && doc["dqn"].is_object(), "{doc}");
+    // One round: the 2-thread speed-up is that round's ratio.
+    let round_of = |threads: u64| doc["sim"].as_array().unwrap().iter().find(|s| s["threads"] == threads).unwrap()["rounds_control_steps_per_s"][0].as_f64().unwrap();
+    let speed_up = positive(&doc, "sim_two_thread_speed_up");
+    assert!((speed_up - round_of(2) / round_of(1)).abs() < 1e-9 * speed_up, "{doc}");
     let peer = &doc["peers"]["mujoco"];
     let rapier = positive(peer, "rapier_us_per_physics_step");
     let mujoco = positive(peer, "us_per_physics_step");

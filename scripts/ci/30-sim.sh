@@ -75,6 +75,9 @@ peer = json.load(open(sys.argv[1]))["peers"]["mujoco"]
 for key in ["us_per_physics_step", "rapier_us_per_physics_step", "ratio_rapier_to_peer", "mean_contacts"]:
     assert math.isfinite(peer[key]) and peer[key] > 0, (key, peer)
 assert peer["rounds"] == 3 and len(peer["per_round"]) == 3, peer
-for sim in json.load(open(sys.argv[1]))["sim"]:
+doc = json.load(open(sys.argv[1]))
+for sim in doc["sim"]:
     assert len(sim["rounds_control_steps_per_s"]) == 3 and all(v > 0 for v in sim["rounds_control_steps_per_s"]), sim
+one, two = ([s["rounds_control_steps_per_s"] for s in doc["sim"] if s["threads"] == n][0] for n in (1, 2))
+assert abs(doc["sim_two_thread_speed_up"] - sorted(b / a for a, b in zip(one, two))[1]) < 1e-9, doc["sim_two_thread_speed_up"]
 PY
