@@ -27,8 +27,12 @@ function plotReward() {
 
 function plotSuccess() {
     const episodes = data.reached.map((_, i) => i + 1);
-    const latest = data.selections.filter((r) => r.network === "latest");
-    const average = data.selections.filter((r) => r.network === "average");
+    // A judgement that stopped once its network could not make the finalists has, for figures,
+    // the best it could still have reached: drawn apart, as dots.
+    const complete = data.selections.filter((r) => r.hopeless_after_episodes == null);
+    const stopped = data.selections.filter((r) => r.hopeless_after_episodes != null);
+    const latest = complete.filter((r) => r.network === "latest");
+    const average = complete.filter((r) => r.network === "average");
     drawPlot(document.getElementById("success"), {
         title: "success rate", xLabel: "episode", yLabel: "episodes that reached the goal [%]",
         xRange: [0, Math.max(data.returns.length, 1)], yRange: [0, 100],
@@ -37,6 +41,7 @@ function plotSuccess() {
             { name: "held-out, worst segment (greedy, over the sphere)", x: latest.map((r) => r.episode), y: latest.map((r) => 100 * r.worst_segment), color: "#cf222e", width: 2, markers: 3 },
             { name: "held-out, all segments", x: latest.map((r) => r.episode), y: latest.map((r) => 100 * r.all_segments), color: "#1a7f37", width: 2, markers: 3 },
             { name: "held-out, worst segment, weight average", x: average.map((r) => r.episode), y: average.map((r) => 100 * r.worst_segment), color: "#bc4c00", width: 1, markers: 3 },
+            { name: "held-out, worst segment at most (stopped: not a finalist)", x: stopped.map((r) => r.episode), y: stopped.map((r) => 100 * r.worst_segment), color: "#8250df", dots: 3 },
         ],
     });
 }

@@ -167,6 +167,11 @@ fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     assert!(outcome.finals.iter().any(|f| f.episode == episode && Some(f.network) == outcome.selected_network));
     assert!([0.0, 0.25, 0.5, 0.75, 1.0].contains(&score), "score {score} is not a per-segment rate of 4 starts");
     assert_eq!(finalists(&outcome.finals), best_selections(&outcome.selections, 2));
+    // A selection stopped as hopeless could at best have ranked below both finalists.
+    for stopped in outcome.selections.iter().filter(|s| s.hopeless_after_episodes.is_some()) {
+        let last = outcome.selections.iter().filter(|s| outcome.finals.iter().any(|f| f.episode == s.episode)).map(|s| (s.worst_segment, s.all_segments)).fold((1.0f32, 1.0f32), |a, b| if b < a { b } else { a });
+        assert!((stopped.worst_segment, stopped.all_segments) < last, "{stopped:?} ranks below the finalists' selections {last:?}");
+    }
     // A finalist stopped as hopeless could at best have ranked below the exported one.
     let exported = outcome.finals.iter().find(|f| f.episode == episode && f.hopeless_after_episodes.is_none()).expect("the exported finalist was judged on every start");
     for stopped in outcome.finals.iter().filter(|f| f.hopeless_after_episodes.is_some()) {

@@ -8,6 +8,10 @@
 //! busy machine can slow the background down, never stall it. Each episode's result depends
 //! only on its world, segment and seed, whoever plays it, and one judgement is in flight at a
 //! time, so a seed still gives the same run.
+//!
+//! A judgement with a [`StopRule`] stops once its network cannot rank high enough to matter:
+//! a selection that cannot make the finalists, a finalist that cannot win. When it stops is
+//! read from the episodes' results in a fixed order, so that is the same on every run too.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -82,27 +86,46 @@ impl Judge {
     /// Greedy episodes of the policy file `weights` on `starts_per_segment` held-out starts per
     /// segment from base seed `seed`, played on the calling thread and rayon's pool.
     pub fn score(&self, weights: &[u8], starts_per_segment: u32, seed: u64) -> Result<Score, TrainError> {
-        let judgement = Judgement::new(self.clone(), weights.to_vec(), starts_per_segment, seed)?;
-        Ok(judgement.finish_here())
+        match self.score_unless(weights, starts_per_segment, seed, None)? {
+            Outcome::Complete(score) => Ok(score),
+            Outcome::Hopeless { .. } => unreachable!("a judgement without a stop rule plays every start"),
+        }
     }
 
-    /// [`Judge::score`], stopped as soon as `hopeless` says so of the best the network can still
-    /// reach (`hopeless` must hold of any score below one it holds of: a worse network is no
-    /// less hopeless). A network it does not hold of at the end is judged on every start.
-    /// The cells are played worst first by `hardest_first`, a score of the same cells (another
-    /// judgement's); without one, in score order.
-    pub fn score_unless(&self, weights: &[u8], starts_per_segment: u32, seed: u64, hardest_first: Option<&Score>, hopeless: Hopeless) -> Result<Outcome, TrainError> {
+    /// [`Judge::score`], stopped as `stop` says (without one, every start is played).
+    pub fn score_unless(&self, weights: &[u8], starts_per_segment: u32, seed: u64, stop: Option<StopRule>) -> Result<Outcome, TrainError> {
+        Ok(Judgement::new(self.clone(), weights.to_vec(), starts_per_segment, seed, stop)?.finish_here())
+    }
+
+    /// The cells in the order they are played: worst first by `hardest_first`, a score of the
+    /// same cells (another judgement's); without one, in score order.
+    fn order(&self, hardest_first: Option<&Score>) -> Vec<usize> {
         let mut order: Vec<usize> = (0..self.cells()).collect();
         if let Some(hardest) = hardest_first.filter(|h| h.rates.len() == self.cells()) {
             order.sort_by(|&a, &b| hardest.rates[a].rate.total_cmp(&hardest.rates[b].rate));
         }
-        let judgement = Judgement::in_order(self.clone(), weights.to_vec(), starts_per_segment, seed, order)?;
-        Ok(judgement.finish_unless(hopeless))
+        order
     }
 }
 
-/// How a final judgement ended: every start played, or stopped once the network could no
-/// longer win.
+/// When a judgement stops early: once `hopeless` holds of the best the network can still reach,
+/// every start not played counted as a success. `hopeless` must hold of any score below one it
+/// holds of (a worse network is no less hopeless); a network it does not hold of at the end is
+/// judged on every start. The cells `hardest_first` did worst in are played first, where a
+/// hopeless network shows it soonest.
+pub struct StopRule {
+    pub hardest_first: Option<Score>,
+    pub hopeless: Box<dyn Fn(&Score) -> bool + Send + Sync>,
+}
+
+impl StopRule {
+    pub fn new(hardest_first: Option<Score>, hopeless: impl Fn(&Score) -> bool + Send + Sync + 'static) -> Self {
+        Self { hardest_first, hopeless: Box::new(hopeless) }
+    }
+}
+
+/// How a judgement ended: every start played, or stopped once the network could no longer
+/// win (its [`StopRule`]).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
     Complete(Score),
@@ -111,15 +134,10 @@ pub enum Outcome {
     Hopeless { best_possible: Score, episodes: u32 },
 }
 
-/// Whether a score, the best a network can still reach, could not win anything.
-pub type Hopeless<'a> = &'a (dyn Fn(&Score) -> bool + Sync);
-
 /// One judgement's episodes, shared by whoever plays them.
 ///
 /// A cell is one world's one segment, in score order. The jobs play the cells one after the
-/// other in `order`, each cell's episodes in turn; a final judgement puts first the cells the
-/// best final so far did worst in, where a hopeless network shows it soonest
-/// (`Judge::score_unless`).
+/// other in `order`, each cell's episodes in turn (the hardest first, with a [`StopRule`]).
 struct Judgement {
     judge: Judge,
     weights: Vec<u8>,
@@ -133,23 +151,17 @@ struct Judgement {
     given_up: AtomicBool,
     /// The cells in the order they are played.
     order: Vec<usize>,
+    hopeless: Option<Box<dyn Fn(&Score) -> bool + Send + Sync>>,
 }
 
 impl Judgement {
-    /// A judgement playing the cells in score order.
-    fn new(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64) -> Result<Self, TrainError> {
-        let order = (0..judge.cells()).collect();
-        Self::in_order(judge, weights, starts_per_segment, seed, order)
-    }
-
-    fn in_order(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64, order: Vec<usize>) -> Result<Self, TrainError> {
+    fn new(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>) -> Result<Self, TrainError> {
         TrainedController::new(Network::from_bytes(&weights).map_err(TrainError::Export)?).map_err(TrainError::Export)?;
-        let mut sorted = order.clone();
-        sorted.sort_unstable();
-        assert!(sorted.iter().copied().eq(0..judge.cells()), "the order {order:?} plays each of the {} cells once", judge.cells());
+        let (hardest_first, hopeless) = stop.map_or((None, None), |s| (s.hardest_first, Some(s.hopeless)));
+        let order = judge.order(hardest_first.as_ref());
         let jobs = judge.cells() * starts_per_segment as usize;
         let succeeded = (0..jobs).map(|_| OnceLock::new()).collect();
-        Ok(Self { judge, weights, seed, starts_per_segment, next: AtomicUsize::new(0), succeeded, given_up: AtomicBool::new(false), order })
+        Ok(Self { judge, weights, seed, starts_per_segment, next: AtomicUsize::new(0), succeeded, given_up: AtomicBool::new(false), order, hopeless })
     }
 
     /// (cell, world, segment, episode) of job `i`.
@@ -160,14 +172,15 @@ impl Judgement {
         (cell, world, segment, (i % starts) as u32)
     }
 
+    /// Every start played, or the network known hopeless.
     fn done(&self) -> bool {
-        self.succeeded.iter().all(|s| s.get().is_some())
+        self.given_up.load(Ordering::Acquire) || self.succeeded.iter().all(|s| s.get().is_some())
     }
 
     /// Plays the unclaimed jobs until there are none or the network is hopeless; with `sweep`,
     /// then also every job not finished yet (claimed by a thread that may be slow to finish it:
     /// same result).
-    fn play(&self, sweep: bool, hopeless: Option<Hopeless>) {
+    fn play(&self, sweep: bool) {
         let network = Network::from_bytes(&self.weights).expect("validated in Judgement::new");
         let mut envs: Vec<Option<Env>> = self.judge.worlds.iter().map(|_| None).collect();
         let mut play_job = |i: usize| {
@@ -180,9 +193,10 @@ impl Judgement {
             // what issue 13's targets count.
             let must_go_over = scenario.randomize.is_none();
             let _ = self.succeeded[i].set(outcome.reached_goal() && (outcome.went_over || !must_go_over));
-            if let Some(hopeless) = hopeless {
+            if let Some(hopeless) = &self.hopeless {
                 if hopeless(&self.best_possible(self.played_prefix())) {
-                    self.given_up.store(true, Ordering::Relaxed);
+                    // Release: whoever sees it also sees the episodes that showed it.
+                    self.given_up.store(true, Ordering::Release);
                 }
             }
         };
@@ -225,26 +239,22 @@ impl Judgement {
         Score { rates }
     }
 
-    /// Plays what is left on the calling thread and every thread of rayon's pool; the score.
-    fn finish_here(&self) -> Score {
+    /// Plays what is left (until done or hopeless) on the calling thread and every thread of
+    /// rayon's pool; the outcome.
+    fn finish_here(&self) -> Outcome {
         if !self.done() {
-            rayon::broadcast(|_| self.play(true, None));
+            rayon::broadcast(|_| self.play(true));
         }
-        self.score()
+        self.outcome()
     }
 
-    fn score(&self) -> Score {
-        self.rates(|i| *self.succeeded[i].get().expect("every job played"))
-    }
-
-    /// Plays until done or hopeless, here and on rayon's pool. The fewest jobs that show a
-    /// network hopeless depend only on the episodes' results, so the outcome is the same
-    /// however the threads went.
-    fn finish_unless(&self, hopeless: Hopeless) -> Outcome {
-        rayon::broadcast(|_| self.play(true, Some(hopeless)));
-        match (0..=self.played_prefix()).find(|&played| hopeless(&self.best_possible(played))) {
+    /// The outcome of a judgement that is done. The fewest jobs that show a network hopeless
+    /// depend only on the episodes' results, so it is the same however the threads went.
+    fn outcome(&self) -> Outcome {
+        let stopped = self.hopeless.as_ref().and_then(|hopeless| (0..=self.played_prefix()).find(|&played| hopeless(&self.best_possible(played))));
+        match stopped {
             Some(played) => Outcome::Hopeless { best_possible: self.best_possible(played), episodes: played as u32 },
-            None => Outcome::Complete(self.score()),
+            None => Outcome::Complete(self.rates(|i| *self.succeeded[i].get().expect("every job played"))),
         }
     }
 }
@@ -272,13 +282,14 @@ impl BackgroundJudge {
         &self.judge
     }
 
-    /// Starts judging `weights` in the background; the judgement before must have been read.
-    pub fn start(&mut self, weights: Vec<u8>, starts_per_segment: u32, seed: u64) -> Result<(), TrainError> {
+    /// Starts judging `weights` in the background, stopped as `stop` says; the judgement before
+    /// must have been read.
+    pub fn start(&mut self, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>) -> Result<(), TrainError> {
         assert!(self.pending.is_none(), "one judgement at a time: read the verdict before starting another");
-        let judgement = Arc::new(Judgement::new(self.judge.clone(), weights, starts_per_segment, seed)?);
+        let judgement = Arc::new(Judgement::new(self.judge.clone(), weights, starts_per_segment, seed, stop)?);
         for _ in 0..self.pool.current_num_threads() {
             let judgement = Arc::clone(&judgement);
-            self.pool.spawn(move || judgement.play(false, None));
+            self.pool.spawn(move || judgement.play(false));
         }
         self.pending = Some(judgement);
         Ok(())
@@ -287,17 +298,17 @@ impl BackgroundJudge {
     /// The verdict of the judgement in flight: `None` when there is none or, unless `finish`,
     /// when it is not done yet; with `finish`, the calling thread and rayon's pool play what is
     /// left.
-    pub fn verdict(&mut self, finish: bool) -> Option<Score> {
+    pub fn verdict(&mut self, finish: bool) -> Option<Outcome> {
         let judgement = self.pending.as_ref()?;
-        let score = if finish {
+        let outcome = if finish {
             judgement.finish_here()
         } else if judgement.done() {
-            judgement.score()
+            judgement.outcome()
         } else {
             return None;
         };
         self.pending = None;
-        Some(score)
+        Some(outcome)
     }
 }
 
@@ -350,18 +361,22 @@ mod tests {
         let mut background = BackgroundJudge::new(judge());
         assert!(background.verdict(true).is_none(), "nothing asked, nothing to read");
         // Read at once: the trainer's threads finish what the background has not.
-        background.start(weights.clone(), 4, 11).unwrap();
-        assert_eq!(background.verdict(true), Some(expected.clone()));
+        background.start(weights.clone(), 4, 11, None).unwrap();
+        assert_eq!(background.verdict(true), Some(Outcome::Complete(expected.clone())));
         assert!(background.verdict(true).is_none(), "a verdict is read once");
         // Left to the background until it is done.
-        background.start(weights.clone(), 4, 11).unwrap();
-        let score = loop {
-            if let Some(score) = background.verdict(false) {
-                break score;
+        background.start(weights.clone(), 4, 11, None).unwrap();
+        assert_eq!(wait_for_verdict(&mut background), Outcome::Complete(expected));
+    }
+
+    /// The verdict of a judgement left to the background until it is done.
+    fn wait_for_verdict(background: &mut BackgroundJudge) -> Outcome {
+        loop {
+            if let Some(outcome) = background.verdict(false) {
+                return outcome;
             }
             std::thread::sleep(std::time::Duration::from_millis(20));
-        };
-        assert_eq!(score, expected);
+        }
     }
 
     /// A judgement stopped once hopeless ends the same way however its threads went, after the
@@ -371,26 +386,33 @@ mod tests {
     fn a_hopeless_network_stops_after_the_fewest_episodes_that_show_it() {
         let weights = shipped();
         let full = plain_score(&weights, 6, 11);
-        let never: Hopeless = &|_| false;
-        assert_eq!(judge().score_unless(&weights, 6, 11, None, never).unwrap(), Outcome::Complete(full.clone()));
+        let never = || Some(StopRule::new(None, |_| false));
+        assert_eq!(judge().score_unless(&weights, 6, 11, never()).unwrap(), Outcome::Complete(full.clone()));
         // Hopeless below a mean the full judgement does not reach but a perfect one does: it
         // stops once a failure shows, at the latest at the last episode.
         assert!(full.all_segments() < 1.0, "a start fails, so there is a bar between the full score and a perfect one");
         let bar = (full.all_segments() + 1.0) / 2.0;
-        let hopeless: Hopeless = &|s| s.all_segments() < bar;
-        let judgement = Judgement::new(judge(), weights.clone(), 6, 11).unwrap();
-        let Outcome::Hopeless { best_possible, episodes } = judgement.finish_unless(hopeless) else { panic!("the bar is above the full score") };
+        let hopeless = move |s: &Score| s.all_segments() < bar;
+        let below_bar = |hardest_first: Option<&Score>| Some(StopRule::new(hardest_first.cloned(), hopeless));
+        let judgement = Judgement::new(judge(), weights.clone(), 6, 11, below_bar(None)).unwrap();
+        let Outcome::Hopeless { best_possible, episodes } = judgement.finish_here() else { panic!("the bar is above the full score") };
         assert!(hopeless(&best_possible) && !hopeless(&judgement.best_possible(episodes as usize - 1)), "stopped after the fewest episodes");
         assert!(episodes < 24, "stopped early: {episodes} of 24 episodes");
         // Worst cell first (training D3, where a start fails): hopeless within its 6 episodes.
-        let Outcome::Hopeless { episodes: worst_first, .. } = judge().score_unless(&weights, 6, 11, Some(&full), hopeless).unwrap() else { panic!("hopeless in any order") };
+        let Outcome::Hopeless { episodes: worst_first, .. } = judge().score_unless(&weights, 6, 11, below_bar(Some(&full))).unwrap() else { panic!("hopeless in any order") };
         assert!(worst_first <= 6, "{worst_first} episodes with the worst cell first");
         for (possible, actual) in best_possible.rates.iter().zip(&full.rates) {
             assert_eq!((possible.world, possible.segment), (actual.world, actual.segment));
             assert!(possible.rate >= actual.rate, "{possible} is the best that was still possible, {actual} what came");
         }
-        let again = Judgement::new(judge(), weights.clone(), 6, 11).unwrap().finish_unless(hopeless);
-        assert_eq!(again, Outcome::Hopeless { best_possible, episodes }, "the same outcome again");
+        let again = judge().score_unless(&weights, 6, 11, below_bar(None)).unwrap();
+        assert_eq!(again, Outcome::Hopeless { best_possible: best_possible.clone(), episodes }, "the same outcome again");
+        // In the background, read when done or finished here: the same outcome.
+        let mut background = BackgroundJudge::new(judge());
+        background.start(weights.clone(), 6, 11, below_bar(None)).unwrap();
+        assert_eq!(wait_for_verdict(&mut background), Outcome::Hopeless { best_possible: best_possible.clone(), episodes });
+        background.start(weights.clone(), 6, 11, below_bar(None)).unwrap();
+        assert_eq!(background.verdict(true), Some(Outcome::Hopeless { best_possible, episodes }));
     }
 
     /// Idle-priority threads get almost nothing while normal ones keep every core busy: the
@@ -407,20 +429,20 @@ mod tests {
         let (sender, receiver) = std::sync::mpsc::channel();
         std::thread::spawn(move || {
             let mut background = BackgroundJudge::new(judge());
-            background.start(shipped(), 2, 5).unwrap();
+            background.start(shipped(), 2, 5, None).unwrap();
             let _ = sender.send(background.verdict(true));
         });
         // A few seconds at most when the trainer's threads play; hours if they waited.
         let verdict = receiver.recv_timeout(std::time::Duration::from_secs(120));
         stop.store(true, Ordering::Relaxed);
         spinners.into_iter().for_each(|s| s.join().unwrap());
-        assert_eq!(verdict.expect("the verdict came in time"), Some(plain_score(&shipped(), 2, 5)));
+        assert_eq!(verdict.expect("the verdict came in time"), Some(Outcome::Complete(plain_score(&shipped(), 2, 5))));
     }
 
     #[test]
     fn a_file_that_is_not_a_policy_is_refused_before_any_episode() {
         let mut background = BackgroundJudge::new(judge());
-        assert!(matches!(background.start(b"not a policy".to_vec(), 3, 11), Err(TrainError::Export(_))));
+        assert!(matches!(background.start(b"not a policy".to_vec(), 3, 11, None), Err(TrainError::Export(_))));
         assert!(background.verdict(true).is_none(), "nothing was started");
     }
 

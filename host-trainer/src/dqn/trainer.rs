@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use super::agent::Agent;
 use super::average::WeightAverage;
 use super::config::{DqnConfig, NormalisationKind};
-use super::judge::{BackgroundJudge, Judge, Outcome, Score};
+use super::judge::{BackgroundJudge, Judge, Outcome, Score, StopRule};
 use super::metrics::{EpisodeRecord, JudgedNetwork, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
@@ -118,6 +118,28 @@ fn rank(record: &SelectionRecord) -> (f32, f32, u64) {
 /// `record` with `score`'s figures.
 fn scored(record: &SelectionRecord, score: Score) -> SelectionRecord {
     SelectionRecord { worst_segment: score.worst_segment(), all_segments: score.all_segments(), rates: score.rates, ..record.clone() }
+}
+
+/// Stops judging `record`'s network once it cannot rank above `bar`, playing first the cells
+/// `bar` did worst in.
+fn stop_below(record: &SelectionRecord, bar: &SelectionRecord) -> StopRule {
+    let (record, bar) = (record.clone(), bar.clone());
+    StopRule::new(Some(Score { rates: bar.rates.clone() }), move |possible| by_rank(&scored(&record, possible.clone()), &bar).is_lt())
+}
+
+/// `record` with a judgement's figures (the best it could still have reached, if stopped), and
+/// how it went, for the log.
+fn judged(record: &SelectionRecord, outcome: Outcome) -> (SelectionRecord, String) {
+    match outcome {
+        Outcome::Complete(score) => {
+            let how = describe(&score);
+            (scored(record, score), how)
+        }
+        Outcome::Hopeless { best_possible, episodes } => {
+            let how = format!("cannot rank high enough after {episodes} episodes: at best {}", describe(&best_possible));
+            (SelectionRecord { hopeless_after_episodes: Some(episodes), ..scored(record, best_possible) }, how)
+        }
+    }
 }
 
 /// "worst segment 26.7% (nominal D2), all 78.0%".
@@ -536,9 +558,8 @@ impl Trainer {
         let mut trainer =
             Self { timing: RoundTiming::default(), judge, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
-        if let Some(candidate) = &trainer.run.judging {
-            let weights = candidate.weights.clone();
-            trainer.start_judging(weights)?;
+        if let Some(candidate) = trainer.run.judging.clone() {
+            trainer.start_judging(&candidate)?;
         }
         Ok(trainer)
     }
@@ -763,16 +784,21 @@ impl Trainer {
             None => (JudgedNetwork::Latest, latest),
         };
         let weights = network.encode().map_err(TrainError::Export)?;
-        self.start_judging(weights.clone())?;
         let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN, rates: Vec::new(), hopeless_after_episodes: None };
-        self.run.judging = Some(Candidate { record, weights });
+        let candidate = Candidate { record, weights };
+        self.start_judging(&candidate)?;
+        self.run.judging = Some(candidate);
         Ok(())
     }
 
-    /// Starts the background judgement of `weights` on the selection starts.
-    fn start_judging(&mut self, weights: Vec<u8>) -> Result<(), TrainError> {
+    /// Starts the background judgement of `candidate` on the selection starts. Once there are
+    /// `finalists` candidates, with `select_stops_hopeless`, it stops as soon as it cannot rank
+    /// above the last of them: it could not become a finalist, however the rest went.
+    fn start_judging(&mut self, candidate: &Candidate) -> Result<(), TrainError> {
         let c = &self.spec.config;
-        self.judge.start(weights, c.select_starts_per_segment, selection_seed(c.seed))
+        let last_finalist = c.finalists.checked_sub(1).and_then(|i| self.run.candidates.get(i)).filter(|_| c.select_stops_hopeless);
+        let stop = last_finalist.map(|bar| stop_below(&candidate.record, &bar.record));
+        self.judge.start(candidate.weights.clone(), c.select_starts_per_segment, selection_seed(c.seed), stop)
     }
 
     /// Records the background judgement's verdict once it is in (`finish`: training stops
@@ -780,15 +806,18 @@ impl Trainer {
     /// networks seen so far.
     fn take_verdict(&mut self, finish: bool) {
         let waiting = Instant::now();
-        let Some(score) = self.judge.verdict(finish) else { return };
+        let Some(outcome) = self.judge.verdict(finish) else { return };
         self.timing.judge_wait_s += waiting.elapsed().as_secs_f64();
         let mut candidate = self.run.judging.take().expect("a verdict answers the network being judged");
-        let line = format!("episode {}: greedy selection ({:?}), {}", candidate.record.episode, candidate.record.network, describe(&score));
-        candidate.record = scored(&candidate.record, score);
-        self.run.selections.push(candidate.record.clone());
-        self.run.candidates.push(candidate);
-        self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
-        self.run.candidates.truncate(self.spec.config.finalists);
+        let (record, how) = judged(&candidate.record, outcome);
+        let line = format!("episode {}: greedy selection ({:?}), {how}", record.episode, record.network);
+        self.run.selections.push(record.clone());
+        if record.hopeless_after_episodes.is_none() {
+            candidate.record = record;
+            self.run.candidates.push(candidate);
+            self.run.candidates.sort_by(|a, b| by_rank(&b.record, &a.record));
+            self.run.candidates.truncate(self.spec.config.finalists);
+        }
         self.run.finals.clear();
         let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
         self.log(&format!("{line} (best worst segment {best:.1}%)"));
@@ -805,20 +834,10 @@ impl Trainer {
         let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
         let mut finals: Vec<SelectionRecord> = Vec::with_capacity(self.run.candidates.len());
         for candidate in &self.run.candidates {
-            let best = finals.iter().filter(|f| f.hopeless_after_episodes.is_none()).max_by(|a, b| by_rank(a, b)).cloned();
-            let hopeless = |possible: &Score| best.as_ref().is_some_and(|best| by_rank(&scored(&candidate.record, possible.clone()), best).is_lt());
-            let hardest_first = best.as_ref().map(|best| Score { rates: best.rates.clone() });
-            let (record, how) = match self.judge.judge().score_unless(&candidate.weights, c.final_starts_per_segment, seed, hardest_first.as_ref(), &hopeless)? {
-                Outcome::Complete(score) => {
-                    let how = format!("{} on {} starts per segment", describe(&score), c.final_starts_per_segment);
-                    (scored(&candidate.record, score), how)
-                }
-                Outcome::Hopeless { best_possible, episodes } => {
-                    let how = format!("cannot win after {episodes} episodes: at best {}", describe(&best_possible));
-                    (SelectionRecord { hopeless_after_episodes: Some(episodes), ..scored(&candidate.record, best_possible) }, how)
-                }
-            };
-            self.log(&format!("final judgement: episode {} ({:?}), {how}", candidate.record.episode, candidate.record.network));
+            let best = finals.iter().filter(|f| f.hopeless_after_episodes.is_none()).max_by(|a, b| by_rank(a, b));
+            let stop = best.map(|best| stop_below(&candidate.record, best));
+            let (record, how) = judged(&candidate.record, self.judge.judge().score_unless(&candidate.weights, c.final_starts_per_segment, seed, stop)?);
+            self.log(&format!("final judgement: episode {} ({:?}), {how} on {} starts per segment", candidate.record.episode, candidate.record.network, c.final_starts_per_segment));
             finals.push(record);
         }
         self.run.finals = finals;
@@ -930,6 +949,7 @@ fn segment_names(segments: &[Segment]) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dqn::metrics::{JudgedWorld, SegmentRate};
 
     /// The transitions of one 4-step episode cut off by the step limit, random actions.
     fn cut_off_episode(c: &DqnConfig) -> Vec<OwnedTransition> {
@@ -959,6 +979,30 @@ mod tests {
             let penalty = Scenario::default().reward.terminal_reward * paper.reward_scale * paper.gamma.powi(steps - 1);
             assert!((t.reward - f.reward - penalty).abs() < 1e-4, "the time limit learns no -R_T: {} vs {}", t.reward, f.reward);
         }
+    }
+
+    fn score(rates: [f32; 2]) -> Score {
+        Score { rates: rates.iter().zip([Segment::D1, Segment::D3]).map(|(&rate, segment)| SegmentRate { world: JudgedWorld::Training, segment, rate }).collect() }
+    }
+
+    /// A selection stops below the last finalist: worse in the worst segment, or level there and
+    /// worse over all segments. Level in both, it is the later network and ranks above.
+    #[test]
+    fn a_judgement_stops_once_it_cannot_rank_above_the_bar() {
+        let record = |episode, rates| scored(&SelectionRecord { episode, env_steps: 0, network: JudgedNetwork::Average, worst_segment: f32::NAN, all_segments: f32::NAN, rates: Vec::new(), hopeless_after_episodes: None }, score(rates));
+        let bar = record(500, [0.9, 1.0]);
+        let stop = stop_below(&record(750, [f32::NAN; 2]), &bar);
+        assert_eq!(stop.hardest_first, Some(score([0.9, 1.0])), "the bar's weak cells first");
+        assert!((stop.hopeless)(&score([0.8, 1.0])), "worse in the worst segment");
+        assert!((stop.hopeless)(&score([1.0, 0.85])), "as good in the worst segment, worse over all");
+        assert!(!(stop.hopeless)(&score([0.9, 1.0])), "level: the later network ranks above");
+        assert!(!(stop.hopeless)(&score([1.0, 0.9])));
+        let (stopped, how) = judged(&record(750, [f32::NAN; 2]), Outcome::Hopeless { best_possible: score([0.8, 1.0]), episodes: 7 });
+        assert_eq!((stopped.hopeless_after_episodes, stopped.worst_segment, stopped.all_segments), (Some(7), 0.8, 0.9));
+        assert!(how.contains("after 7 episodes") && by_rank(&stopped, &bar).is_lt(), "{how}");
+        let (complete, _) = judged(&record(750, [f32::NAN; 2]), Outcome::Complete(score([0.9, 1.0])));
+        assert_eq!(complete.hopeless_after_episodes, None);
+        assert!(by_rank(&complete, &bar).is_gt());
     }
 
     #[test]
