@@ -194,6 +194,44 @@ fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// With `select_stops_hopeless`, a selection that can no longer make the finalists stops, ranks
+/// below them and is not one; the run is the same however the background threads went.
+#[test]
+fn a_selection_that_cannot_make_the_finalists_stops() {
+    // The shipped network trained on: some selections fall behind the first ones.
+    let config = DqnConfig {
+        symmetry: Symmetry::Mirror,
+        init_policy: Some(shipped_policy()),
+        select_every_episodes: 1,
+        select_starts_per_segment: 4,
+        select_stops_hopeless: true,
+        finalists: 2,
+        final_starts_per_segment: 4,
+        ..small_config(10)
+    };
+    let run = |name: &str| {
+        let dir = scratch_dir(name);
+        let outcome = Trainer::new(spec(config.clone(), dir.clone(), false)).unwrap().run(None).unwrap();
+        let _ = std::fs::remove_dir_all(dir);
+        outcome
+    };
+    let outcome = run("select-stops");
+    let (stopped, complete): (Vec<_>, Vec<_>) = outcome.selections.iter().partition(|s| s.hopeless_after_episodes.is_some());
+    assert!(!stopped.is_empty(), "no selection stopped: {:?}", outcome.selections);
+    assert_eq!(outcome.finals.len(), 2);
+    for finalist in &outcome.finals {
+        assert!(complete.iter().any(|s| s.episode == finalist.episode), "{finalist:?}: its selection played every start");
+    }
+    for s in &stopped {
+        assert!(s.hopeless_after_episodes.unwrap() <= 4, "{s:?} played more than its starts");
+        // Below the second best complete selection before it: it could not be a finalist.
+        let mut before: Vec<(f32, f32)> = complete.iter().filter(|c| c.episode < s.episode).map(|c| (c.worst_segment, c.all_segments)).collect();
+        before.sort_by(|a, b| b.partial_cmp(a).unwrap());
+        assert!(before.len() >= 2 && (s.worst_segment, s.all_segments) < before[1], "{s:?} against {before:?}");
+    }
+    assert_eq!(run("select-stops-again").selections, outcome.selections, "the same stops on a second run");
+}
+
 /// (episode, network) of each record, in order.
 fn finalists(records: &[SelectionRecord]) -> Vec<(u64, JudgedNetwork)> {
     records.iter().map(|r| (r.episode, r.network)).collect()

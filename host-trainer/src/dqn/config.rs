@@ -133,9 +133,11 @@ pub struct DqnConfig {
     /// Greedy episodes per segment in each of those evaluations.
     pub select_starts_per_segment: u32,
     /// Once there are `finalists` candidates, an evaluation stops as soon as its network cannot
-    /// rank above the last of them (the finalists and the export stay the same). Its learning
-    /// curve point is then the best it could still have reached. Off: every evaluation plays
-    /// every start, for an exact curve, at up to a third more simulation.
+    /// rank above the last of them (the finalists and the export stay the same); its learning
+    /// curve point is then the best it could still have reached. Off by default: it halves the
+    /// evaluations' episodes, but on the 2-core machine here the run took longer (640 s against
+    /// 595 s, policies/README.md), because the background judge only ever used time the rounds
+    /// left idle, and idle cores slowed the rounds. It pays where judging holds training up.
     pub select_stops_hopeless: bool,
     /// Polyak averaging: an exponential moving average of the online weights over about this
     /// many environment steps is judged at each selection instead of the latest network (0: off,
@@ -200,7 +202,7 @@ impl Default for DqnConfig {
             symmetry: Symmetry::Mirror,
             select_every_episodes: 250,
             select_starts_per_segment: 30,
-            select_stops_hopeless: true,
+            select_stops_hopeless: false,
             weight_average_steps: 20_000,
             judge_nominal: true,
             finalists: 4,
