@@ -115,8 +115,11 @@ impl Judge {
 /// hopeless network shows it soonest.
 pub struct StopRule {
     pub hardest_first: Option<Score>,
-    pub hopeless: Box<dyn Fn(&Score) -> bool + Send + Sync>,
+    pub hopeless: Hopeless,
 }
+
+/// Whether a score, the best a network can still reach, could not rank high enough to matter.
+pub type Hopeless = Box<dyn Fn(&Score) -> bool + Send + Sync>;
 
 impl StopRule {
     pub fn new(hardest_first: Option<Score>, hopeless: impl Fn(&Score) -> bool + Send + Sync + 'static) -> Self {
@@ -151,7 +154,7 @@ struct Judgement {
     given_up: AtomicBool,
     /// The cells in the order they are played.
     order: Vec<usize>,
-    hopeless: Option<Box<dyn Fn(&Score) -> bool + Send + Sync>>,
+    hopeless: Option<Hopeless>,
 }
 
 impl Judgement {
