@@ -12,6 +12,10 @@
 //! A judgement with a [`StopRule`] stops once its network cannot rank high enough to matter:
 //! a selection that cannot make the finalists, a finalist that cannot win. When it stops is
 //! read from the episodes' results in a fixed order, so that is the same on every run too.
+//!
+//! A judgement can also be played ahead ([`BackgroundJudge::play_ahead`]) in time no selection
+//! needs: what it played is [`Played`], and a later judgement of the same network on the same
+//! starts ([`Judge::score_from`]) plays only the rest, to the same outcome.
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
@@ -94,7 +98,23 @@ impl Judge {
 
     /// [`Judge::score`], stopped as `stop` says (without one, every start is played).
     pub fn score_unless(&self, weights: &[u8], starts_per_segment: u32, seed: u64, stop: Option<StopRule>) -> Result<Outcome, TrainError> {
-        Ok(Judgement::new(self.clone(), weights.to_vec(), starts_per_segment, seed, stop)?.finish_here())
+        self.score_from(weights, starts_per_segment, seed, stop, &mut Played::default())
+    }
+
+    /// [`Judge::score_unless`], the episodes in `played` (this network's, on these starts) taken
+    /// as they went and the ones played here added to it.
+    pub fn score_from(&self, weights: &[u8], starts_per_segment: u32, seed: u64, stop: Option<StopRule>, played: &mut Played) -> Result<Outcome, TrainError> {
+        let judgement = Judgement::new(self.clone(), weights.to_vec(), starts_per_segment, seed, stop, played)?;
+        let outcome = judgement.finish_here();
+        *played = judgement.played();
+        Ok(outcome)
+    }
+
+    /// The outcome [`Judge::score_from`] would give if `played` settles it without another
+    /// episode; `None` if it does not.
+    pub fn settled(&self, weights: &[u8], starts_per_segment: u32, seed: u64, stop: Option<StopRule>, played: &Played) -> Result<Option<Outcome>, TrainError> {
+        let judgement = Judgement::new(self.clone(), weights.to_vec(), starts_per_segment, seed, stop, played)?;
+        Ok(judgement.done().then(|| judgement.outcome()))
     }
 
     /// The cells in the order they are played: worst first by `hardest_first`, a score of the
@@ -137,6 +157,19 @@ pub enum Outcome {
     Hopeless { best_possible: Score, episodes: u32 },
 }
 
+/// Which of a network's episodes on one judgement's starts were played and how they went, cell
+/// by cell (a cell's starts in order): kept to finish that judgement later without playing them
+/// again. Empty until a judgement fills it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Played(Vec<Option<bool>>);
+
+impl Played {
+    /// How many episodes it holds.
+    pub fn count(&self) -> usize {
+        self.0.iter().flatten().count()
+    }
+}
+
 /// One judgement's episodes, shared by whoever plays them.
 ///
 /// A cell is one world's one segment, in score order. The jobs play the cells one after the
@@ -152,19 +185,32 @@ struct Judgement {
     succeeded: Vec<OnceLock<bool>>,
     /// Set once the network is known to be hopeless: nobody claims another job.
     given_up: AtomicBool,
+    /// Set when a judgement played ahead gives way to a selection: nobody claims another job.
+    stopped: AtomicBool,
     /// The cells in the order they are played.
     order: Vec<usize>,
     hopeless: Option<Hopeless>,
 }
 
 impl Judgement {
-    fn new(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>) -> Result<Self, TrainError> {
+    /// The judgement of `weights`, the episodes in `played` taken as they went (ignored unless
+    /// it is of this judgement's size).
+    fn new(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>, played: &Played) -> Result<Self, TrainError> {
         TrainedController::new(Network::from_bytes(&weights).map_err(TrainError::Export)?).map_err(TrainError::Export)?;
         let (hardest_first, hopeless) = stop.map_or((None, None), |s| (s.hardest_first, Some(s.hopeless)));
         let order = judge.order(hardest_first.as_ref());
         let jobs = judge.cells() * starts_per_segment as usize;
         let succeeded = (0..jobs).map(|_| OnceLock::new()).collect();
-        Ok(Self { judge, weights, seed, starts_per_segment, next: AtomicUsize::new(0), succeeded, given_up: AtomicBool::new(false), order, hopeless })
+        let judgement = Self { judge, weights, seed, starts_per_segment, next: AtomicUsize::new(0), succeeded, given_up: AtomicBool::new(false), stopped: AtomicBool::new(false), order, hopeless };
+        if played.0.len() == jobs {
+            for i in 0..jobs {
+                if let Some(succeeded) = played.0[judgement.played_index(i)] {
+                    let _ = judgement.succeeded[i].set(succeeded);
+                }
+            }
+            judgement.give_up_if_hopeless();
+        }
+        Ok(judgement)
     }
 
     /// (cell, world, segment, episode) of job `i`.
@@ -173,6 +219,31 @@ impl Judgement {
         let cell = self.order[i / starts];
         let (world, segment) = self.judge.cell(cell);
         (cell, world, segment, (i % starts) as u32)
+    }
+
+    /// Where job `i` is kept in [`Played`].
+    fn played_index(&self, i: usize) -> usize {
+        let (cell, _, _, episode) = self.job(i);
+        cell * self.starts_per_segment as usize + episode as usize
+    }
+
+    /// The episodes played so far.
+    fn played(&self) -> Played {
+        let mut played = vec![None; self.succeeded.len()];
+        for (i, succeeded) in self.succeeded.iter().enumerate() {
+            played[self.played_index(i)] = succeeded.get().copied();
+        }
+        Played(played)
+    }
+
+    /// Marks the judgement given up if the played prefix shows the network hopeless.
+    fn give_up_if_hopeless(&self) {
+        if let Some(hopeless) = &self.hopeless {
+            if hopeless(&self.best_possible(self.played_prefix())) {
+                // Release: whoever sees it also sees the episodes that showed it.
+                self.given_up.store(true, Ordering::Release);
+            }
+        }
     }
 
     /// Every start played, or the network known hopeless.
@@ -196,19 +267,16 @@ impl Judgement {
             // what issue 13's targets count.
             let must_go_over = scenario.randomize.is_none();
             let _ = self.succeeded[i].set(outcome.reached_goal() && (outcome.went_over || !must_go_over));
-            if let Some(hopeless) = &self.hopeless {
-                if hopeless(&self.best_possible(self.played_prefix())) {
-                    // Release: whoever sees it also sees the episodes that showed it.
-                    self.given_up.store(true, Ordering::Release);
-                }
-            }
+            self.give_up_if_hopeless();
         };
-        while !self.given_up.load(Ordering::Relaxed) {
+        while !self.given_up.load(Ordering::Relaxed) && !self.stopped.load(Ordering::Relaxed) {
             let i = self.next.fetch_add(1, Ordering::Relaxed);
             if i >= self.succeeded.len() {
                 break;
             }
-            play_job(i);
+            if self.succeeded[i].get().is_none() {
+                play_job(i);
+            }
         }
         if sweep && !self.given_up.load(Ordering::Relaxed) {
             (0..self.succeeded.len()).filter(|&i| self.succeeded[i].get().is_none()).for_each(play_job);
@@ -262,11 +330,13 @@ impl Judgement {
     }
 }
 
-/// A [`Judge`] playing on its own pool of idle-priority threads, one judgement at a time.
+/// A [`Judge`] playing on its own pool of idle-priority threads, one judgement at a time, and
+/// one played ahead in the time that leaves.
 pub struct BackgroundJudge {
     judge: Judge,
     pool: rayon::ThreadPool,
     pending: Option<Arc<Judgement>>,
+    ahead: Option<Arc<Judgement>>,
 }
 
 impl BackgroundJudge {
@@ -278,7 +348,7 @@ impl BackgroundJudge {
             .start_handler(|_| lower_to_idle_priority())
             .build()
             .expect("a thread pool of the machine's size can be built");
-        Self { judge, pool, pending: None }
+        Self { judge, pool, pending: None, ahead: None }
     }
 
     pub fn judge(&self) -> &Judge {
@@ -286,16 +356,46 @@ impl BackgroundJudge {
     }
 
     /// Starts judging `weights` in the background, stopped as `stop` says; the judgement before
-    /// must have been read.
+    /// must have been read. A judgement played ahead stops for it.
     pub fn start(&mut self, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>) -> Result<(), TrainError> {
         assert!(self.pending.is_none(), "one judgement at a time: read the verdict before starting another");
-        let judgement = Arc::new(Judgement::new(self.judge.clone(), weights, starts_per_segment, seed, stop)?);
+        if let Some(ahead) = &self.ahead {
+            ahead.stopped.store(true, Ordering::Relaxed);
+        }
+        self.pending = Some(self.spawn(weights, starts_per_segment, seed, stop, &Played::default())?);
+        Ok(())
+    }
+
+    /// Plays the judgement of `weights` ahead (as [`Judge::score_from`] would, from `played`)
+    /// once no selection claims the threads, until a selection starts; what it played is read
+    /// with [`BackgroundJudge::take_ahead`], which must come first if one was played before.
+    pub fn play_ahead(&mut self, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>, played: &Played) -> Result<(), TrainError> {
+        assert!(self.ahead.is_none(), "one judgement ahead at a time: take it before playing another");
+        self.ahead = Some(self.spawn(weights, starts_per_segment, seed, stop, played)?);
+        Ok(())
+    }
+
+    /// Whether a judgement played ahead is still going: not done, not stopped for a selection.
+    pub fn playing_ahead(&self) -> bool {
+        self.ahead.as_ref().is_some_and(|a| !a.done() && !a.stopped.load(Ordering::Relaxed))
+    }
+
+    /// Stops the judgement played ahead and gives what it played (an episode a thread is still
+    /// on is left out).
+    pub fn take_ahead(&mut self) -> Option<Played> {
+        let ahead = self.ahead.take()?;
+        ahead.stopped.store(true, Ordering::Relaxed);
+        Some(ahead.played())
+    }
+
+    /// A judgement with a task on each of the pool's threads, queued behind the ones before.
+    fn spawn(&self, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>, played: &Played) -> Result<Arc<Judgement>, TrainError> {
+        let judgement = Arc::new(Judgement::new(self.judge.clone(), weights, starts_per_segment, seed, stop, played)?);
         for _ in 0..self.pool.current_num_threads() {
             let judgement = Arc::clone(&judgement);
             self.pool.spawn(move || judgement.play(false));
         }
-        self.pending = Some(judgement);
-        Ok(())
+        Ok(judgement)
     }
 
     /// The verdict of the judgement in flight: `None` when there is none or, unless `finish`,
@@ -397,7 +497,7 @@ mod tests {
         let bar = (full.all_segments() + 1.0) / 2.0;
         let hopeless = move |s: &Score| s.all_segments() < bar;
         let below_bar = |hardest_first: Option<&Score>| Some(StopRule::new(hardest_first.cloned(), hopeless));
-        let judgement = Judgement::new(judge(), weights.clone(), 6, 11, below_bar(None)).unwrap();
+        let judgement = Judgement::new(judge(), weights.clone(), 6, 11, below_bar(None), &Played::default()).unwrap();
         let Outcome::Hopeless { best_possible, episodes } = judgement.finish_here() else { panic!("the bar is above the full score") };
         assert!(hopeless(&best_possible) && !hopeless(&judgement.best_possible(episodes as usize - 1)), "stopped after the fewest episodes");
         assert!(episodes < 24, "stopped early: {episodes} of 24 episodes");
@@ -416,6 +516,43 @@ mod tests {
         assert_eq!(wait_for_verdict(&mut background), Outcome::Hopeless { best_possible: best_possible.clone(), episodes });
         background.start(weights.clone(), 6, 11, below_bar(None)).unwrap();
         assert_eq!(background.verdict(true), Some(Outcome::Hopeless { best_possible, episodes }));
+    }
+
+    /// A judgement finished from what was played of it before, here or ahead in the background
+    /// (whole, or stopped for a selection), comes to the outcome of one played in one go.
+    #[test]
+    fn a_judgement_played_ahead_is_finished_to_the_same_outcome() {
+        let weights = shipped();
+        let full = plain_score(&weights, 6, 11);
+        let complete = Outcome::Complete(full.clone());
+        let bar = (full.all_segments() + 1.0) / 2.0;
+        let below_bar = || Some(StopRule::new(None, move |s: &Score| s.all_segments() < bar));
+        // Played up to where a stop rule gave up, then finished without one.
+        let mut played = Played::default();
+        let Outcome::Hopeless { episodes, .. } = judge().score_from(&weights, 6, 11, below_bar(), &mut played).unwrap() else { panic!("the bar is above the full score") };
+        assert!(played.count() >= episodes as usize, "what was played is kept: {} of the {episodes} that showed it", played.count());
+        assert_eq!(judge().settled(&weights, 6, 11, None, &played).unwrap(), None, "a part does not settle a full judgement");
+        assert!(matches!(judge().settled(&weights, 6, 11, below_bar(), &played).unwrap(), Some(Outcome::Hopeless { episodes: e, .. }) if e == episodes));
+        assert_eq!(judge().score_from(&weights, 6, 11, None, &mut played.clone()).unwrap(), complete);
+        // Ahead in the background, to the end: settled without another episode.
+        let mut background = BackgroundJudge::new(judge());
+        background.play_ahead(weights.clone(), 6, 11, None, &played).unwrap();
+        while background.playing_ahead() {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let ahead = background.take_ahead().expect("a judgement was played ahead");
+        assert_eq!(ahead.count(), 24);
+        assert_eq!(judge().settled(&weights, 6, 11, None, &ahead).unwrap(), Some(complete.clone()));
+        assert!(background.take_ahead().is_none(), "taken once");
+        // Stopped for a selection, which comes first: finished here to the same outcome.
+        background.play_ahead(weights.clone(), 6, 11, None, &Played::default()).unwrap();
+        background.start(weights.clone(), 4, 11, None).unwrap();
+        assert!(!background.playing_ahead(), "a selection stops the judgement played ahead");
+        assert_eq!(wait_for_verdict(&mut background), Outcome::Complete(plain_score(&weights, 4, 11)));
+        let mut stopped = background.take_ahead().expect("a judgement was played ahead");
+        assert!(stopped.count() < 24);
+        assert_eq!(judge().score_from(&weights, 6, 11, None, &mut stopped).unwrap(), complete);
+        assert_eq!(stopped.count(), 24, "and now holds every episode");
     }
 
     /// Idle-priority threads get almost nothing while normal ones keep every core busy: the

@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use super::agent::Agent;
 use super::average::WeightAverage;
 use super::config::{DqnConfig, NormalisationKind};
-use super::judge::{BackgroundJudge, Judge, Outcome, Score, StopRule};
+use super::judge::{BackgroundJudge, Judge, Outcome, Played, Score, StopRule};
 use super::metrics::{EpisodeRecord, JudgedNetwork, METRICS_FILE, MetricsLog, SelectionRecord, recent_summary, write_training_page};
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
@@ -82,6 +82,11 @@ pub fn selection_seed(seed: u64) -> u64 {
     derived_seed(seed, SELECT_SEED_SALT, 0)
 }
 
+/// The base seed of the final judgement's fresh held-out starts in run `seed`.
+fn final_seed(seed: u64) -> u64 {
+    derived_seed(seed, FINAL_SEED_SALT, 0)
+}
+
 /// A ChaCha generator's position, so a resumed run draws the same numbers.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct RngState {
@@ -108,6 +113,9 @@ impl RngState {
 pub struct Candidate {
     pub record: SelectionRecord,
     pub weights: Vec<u8>,
+    /// Its episodes of the final judgement played so far, ahead of the end (restarted on resume).
+    #[serde(skip)]
+    pub final_played: Played,
 }
 
 /// Better is larger: the worst segment, then all segments, then the later network.
@@ -140,6 +148,12 @@ fn judged(record: &SelectionRecord, outcome: Outcome) -> (SelectionRecord, Strin
             (SelectionRecord { hopeless_after_episodes: Some(episodes), ..scored(record, best_possible) }, how)
         }
     }
+}
+
+/// A candidate's final judgement stops once it cannot beat the best complete final before it.
+fn final_stop(finals: &[(SelectionRecord, String)], candidate: &Candidate) -> Option<StopRule> {
+    let best = finals.iter().map(|(record, _)| record).filter(|f| f.hopeless_after_episodes.is_none()).max_by(|a, b| by_rank(a, b));
+    best.map(|best| stop_below(&candidate.record, best))
 }
 
 /// "worst segment 26.7% (nominal D2), all 78.0%".
@@ -452,6 +466,10 @@ pub struct RoundTiming {
 pub struct Trainer {
     timing: RoundTiming,
     judge: BackgroundJudge,
+    /// The candidate (its selection episode) whose final judgement the judge plays ahead.
+    ahead_for: Option<u64>,
+    /// The episodes played settle every candidate's final judgement: nothing to play ahead.
+    finals_settled: bool,
     spec: TrainSpec,
     agent: Agent,
     run: RunState,
@@ -556,7 +574,7 @@ impl Trainer {
         let metrics = MetricsLog::start(metrics_path.clone(), &run.records).map_err(|source| TrainError::Io { path: metrics_path.display().to_string(), source })?;
         let judge = BackgroundJudge::new(Judge::new(&spec.scenario, &spec.segments, c.judge_nominal)?);
         let mut trainer =
-            Self { timing: RoundTiming::default(), judge, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
+            Self { timing: RoundTiming::default(), judge, ahead_for: None, finals_settled: false, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
         if let Some(candidate) = trainer.run.judging.clone() {
             trainer.start_judging(&candidate)?;
@@ -610,6 +628,7 @@ impl Trainer {
             let (before, updates_before) = (self.run.episode, self.agent.updates());
             self.round(&c, wall_before, &started)?;
             self.take_verdict(false);
+            self.play_finals_ahead()?;
             let e = self.run.episode;
             if c.target_update_tau > 0.0 {
                 self.agent.soft_sync_target(c.target_update_tau, self.agent.updates() - updates_before);
@@ -785,7 +804,7 @@ impl Trainer {
         };
         let weights = network.encode().map_err(TrainError::Export)?;
         let record = SelectionRecord { episode: self.run.episode, env_steps: self.run.env_steps, network: kind, worst_segment: f32::NAN, all_segments: f32::NAN, rates: Vec::new(), hopeless_after_episodes: None };
-        let candidate = Candidate { record, weights };
+        let candidate = Candidate { record, weights, final_played: Played::default() };
         self.start_judging(&candidate)?;
         self.run.judging = Some(candidate);
         Ok(())
@@ -819,6 +838,9 @@ impl Trainer {
             self.run.candidates.truncate(self.spec.config.finalists);
         }
         self.run.finals.clear();
+        // The finalists or their order may have changed: plan the judgement ahead again.
+        self.keep_played_ahead();
+        self.finals_settled = false;
         let best = self.run.candidates.first().map_or(0.0, |b| b.record.worst_segment * 100.0);
         self.log(&format!("{line} (best worst segment {best:.1}%)"));
     }
@@ -828,20 +850,71 @@ impl Trainer {
     /// which exports the same network as judging every start would. It plays first the segments
     /// that best final did worst in: the hard ones for every network (training D3 usually). Its
     /// own selection, on 30 starts, named them less well: the shipped run's final judgement
-    /// plays 3,439 of its 4,000 episodes in that order, 1,852 in this one.
+    /// plays 3,439 of its 4,000 episodes in that order, 1,852 in this one. The episodes played
+    /// ahead (`play_finals_ahead`) are not played again.
     fn judge_finalists(&mut self) -> Result<(), TrainError> {
-        let c = self.spec.config.clone();
-        let seed = derived_seed(c.seed, FINAL_SEED_SALT, 0);
-        let mut finals: Vec<SelectionRecord> = Vec::with_capacity(self.run.candidates.len());
-        for candidate in &self.run.candidates {
-            let best = finals.iter().filter(|f| f.hopeless_after_episodes.is_none()).max_by(|a, b| by_rank(a, b));
-            let stop = best.map(|best| stop_below(&candidate.record, best));
-            let (record, how) = judged(&candidate.record, self.judge.judge().score_unless(&candidate.weights, c.final_starts_per_segment, seed, stop)?);
-            self.log(&format!("final judgement: episode {} ({:?}), {how} on {} starts per segment", candidate.record.episode, candidate.record.network, c.final_starts_per_segment));
-            finals.push(record);
+        self.keep_played_ahead();
+        let played_ahead: usize = self.run.candidates.iter().map(|c| c.final_played.count()).sum();
+        let (starts, seed) = (self.spec.config.final_starts_per_segment, final_seed(self.spec.config.seed));
+        loop {
+            let (finals, unsettled) = self.finals_so_far()?;
+            let Some(i) = unsettled else {
+                for (record, how) in &finals {
+                    self.log(&format!("final judgement: episode {} ({:?}), {how} on {starts} starts per segment", record.episode, record.network));
+                }
+                let played: usize = self.run.candidates.iter().map(|c| c.final_played.count()).sum();
+                self.log(&format!("final judgement: {played} episodes, {played_ahead} of them played ahead in the background"));
+                self.run.finals = finals.into_iter().map(|(record, _)| record).collect();
+                return Ok(());
+            };
+            let stop = final_stop(&finals, &self.run.candidates[i]);
+            let candidate = &mut self.run.candidates[i];
+            self.judge.judge().score_from(&candidate.weights, starts, seed, stop, &mut candidate.final_played)?;
         }
-        self.run.finals = finals;
+    }
+
+    /// Keeps the background's spare time on the final judgement: the first candidate whose
+    /// final the episodes played so far do not settle is played ahead, as `judge_finalists`
+    /// would judge it now. Each episode's result depends only on the network and its start, so
+    /// the end's outcome is the same, whatever the background managed.
+    fn play_finals_ahead(&mut self) -> Result<(), TrainError> {
+        if self.judge.playing_ahead() || self.finals_settled || self.run.candidates.len() < 2 {
+            return Ok(());
+        }
+        self.keep_played_ahead();
+        let (finals, unsettled) = self.finals_so_far()?;
+        let Some(i) = unsettled else {
+            self.finals_settled = true;
+            return Ok(());
+        };
+        let (c, candidate) = (&self.spec.config, &self.run.candidates[i]);
+        let stop = final_stop(&finals, candidate);
+        self.judge.play_ahead(candidate.weights.clone(), c.final_starts_per_segment, final_seed(c.seed), stop, &candidate.final_played)?;
+        self.ahead_for = Some(candidate.record.episode);
         Ok(())
+    }
+
+    /// Stores what the judge played ahead with its candidate (if still one).
+    fn keep_played_ahead(&mut self) {
+        let Some(played) = self.judge.take_ahead() else { return };
+        let episode = self.ahead_for.take();
+        if let Some(candidate) = self.run.candidates.iter_mut().find(|c| Some(c.record.episode) == episode) {
+            candidate.final_played = played;
+        }
+    }
+
+    /// The final judgement as far as the episodes played settle it: each candidate's record and
+    /// how it went, in order, up to the first candidate they do not settle (its index).
+    fn finals_so_far(&self) -> Result<(Vec<(SelectionRecord, String)>, Option<usize>), TrainError> {
+        let (starts, seed) = (self.spec.config.final_starts_per_segment, final_seed(self.spec.config.seed));
+        let mut finals = Vec::with_capacity(self.run.candidates.len());
+        for (i, candidate) in self.run.candidates.iter().enumerate() {
+            match self.judge.judge().settled(&candidate.weights, starts, seed, final_stop(&finals, candidate), &candidate.final_played)? {
+                Some(outcome) => finals.push(judged(&candidate.record, outcome)),
+                None => return Ok((finals, Some(i))),
+            }
+        }
+        Ok((finals, None))
     }
 
     /// The network to export with the score it is chosen by: the finalist that did best in the
