@@ -195,7 +195,8 @@ fn selection_exports_the_best_finalist_scored_by_its_worst_segment() {
 }
 
 /// With `select_stops_hopeless`, a selection that can no longer make the finalists stops, ranks
-/// below them and is not one; the run is the same however the background threads went.
+/// below them and is not one; the run, its final judgement too, is the same however the
+/// background threads went.
 #[test]
 fn a_selection_that_cannot_make_the_finalists_stops() {
     // The shipped network trained on: some selections fall behind the first ones.
@@ -229,7 +230,10 @@ fn a_selection_that_cannot_make_the_finalists_stops() {
         before.sort_by(|a, b| b.partial_cmp(a).unwrap());
         assert!(before.len() >= 2 && (s.worst_segment, s.all_segments) < before[1], "{s:?} against {before:?}");
     }
-    assert_eq!(run("select-stops-again").selections, outcome.selections, "the same stops on a second run");
+    let again = run("select-stops-again");
+    assert_eq!(again.selections, outcome.selections, "the same stops on a second run");
+    // The background plays part of the final judgement ahead, as much as its threads got to.
+    assert_eq!(again.finals, outcome.finals, "the same final judgement, whatever was played ahead");
 }
 
 /// (episode, network) of each record, in order.
