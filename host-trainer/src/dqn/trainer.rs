@@ -19,7 +19,9 @@
 //!   Polyak average of the recent weights (`average.rs`; without one, the greedy network) is
 //!   judged on held-out starts and the best `finalists` kept (`Trainer::select`, judged in the
 //!   background by `judge.rs` while the rounds go on); at the end they are judged again on more,
-//!   fresh starts and the best is exported (`Trainer::judge_finalists`).
+//!   fresh starts and the best is exported (`Trainer::judge_finalists`), from what the
+//!   background played of that judgement ahead, in time the selections left
+//!   (`Trainer::play_finals_ahead`).
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
