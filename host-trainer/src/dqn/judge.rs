@@ -157,16 +157,20 @@ pub enum Outcome {
     Hopeless { best_possible: Score, episodes: u32 },
 }
 
-/// Which of a network's episodes on one judgement's starts were played and how they went, cell
-/// by cell (a cell's starts in order): kept to finish that judgement later without playing them
-/// again. Empty until a judgement fills it.
+/// Which of a network's episodes on one judgement's starts (its base seed, its number per
+/// segment) were played and how they went, cell by cell (a cell's starts in order): kept to
+/// finish that judgement later without playing them again. Empty until a judgement fills it;
+/// a judgement on other starts ignores it.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct Played(Vec<Option<bool>>);
+pub struct Played {
+    seed: u64,
+    succeeded: Vec<Option<bool>>,
+}
 
 impl Played {
     /// How many episodes it holds.
     pub fn count(&self) -> usize {
-        self.0.iter().flatten().count()
+        self.succeeded.iter().flatten().count()
     }
 }
 
@@ -194,7 +198,7 @@ struct Judgement {
 
 impl Judgement {
     /// The judgement of `weights`, the episodes in `played` taken as they went (ignored unless
-    /// it is of this judgement's size).
+    /// it is of this judgement's starts).
     fn new(judge: Judge, weights: Vec<u8>, starts_per_segment: u32, seed: u64, stop: Option<StopRule>, played: &Played) -> Result<Self, TrainError> {
         TrainedController::new(Network::from_bytes(&weights).map_err(TrainError::Export)?).map_err(TrainError::Export)?;
         let (hardest_first, hopeless) = stop.map_or((None, None), |s| (s.hardest_first, Some(s.hopeless)));
@@ -202,9 +206,9 @@ impl Judgement {
         let jobs = judge.cells() * starts_per_segment as usize;
         let succeeded = (0..jobs).map(|_| OnceLock::new()).collect();
         let judgement = Self { judge, weights, seed, starts_per_segment, next: AtomicUsize::new(0), succeeded, given_up: AtomicBool::new(false), stopped: AtomicBool::new(false), order, hopeless };
-        if played.0.len() == jobs {
+        if played.seed == seed && played.succeeded.len() == jobs {
             for i in 0..jobs {
-                if let Some(succeeded) = played.0[judgement.played_index(i)] {
+                if let Some(succeeded) = played.succeeded[judgement.played_index(i)] {
                     let _ = judgement.succeeded[i].set(succeeded);
                 }
             }
@@ -233,7 +237,7 @@ impl Judgement {
         for (i, succeeded) in self.succeeded.iter().enumerate() {
             played[self.played_index(i)] = succeeded.get().copied();
         }
-        Played(played)
+        Played { seed: self.seed, succeeded: played }
     }
 
     /// Marks the judgement given up if the played prefix shows the network hopeless.
@@ -534,6 +538,7 @@ mod tests {
         assert_eq!(judge().settled(&weights, 6, 11, None, &played).unwrap(), None, "a part does not settle a full judgement");
         assert!(matches!(judge().settled(&weights, 6, 11, below_bar(), &played).unwrap(), Some(Outcome::Hopeless { episodes: e, .. }) if e == episodes));
         assert_eq!(judge().score_from(&weights, 6, 11, None, &mut played.clone()).unwrap(), complete);
+        assert_eq!(judge().settled(&weights, 6, 12, below_bar(), &played).unwrap(), None, "another seed's starts take nothing from it");
         // Ahead in the background, to the end: settled without another episode.
         let mut background = BackgroundJudge::new(judge());
         background.play_ahead(weights.clone(), 6, 11, None, &played).unwrap();
