@@ -84,9 +84,10 @@ pub fn selection_seed(seed: u64) -> u64 {
     derived_seed(seed, SELECT_SEED_SALT, 0)
 }
 
-/// The base seed of the final judgement's fresh held-out starts in run `seed`.
-fn final_seed(seed: u64) -> u64 {
-    derived_seed(seed, FINAL_SEED_SALT, 0)
+/// The final judgement's starts: how many per segment, and their base seed (fresh held-out
+/// starts, apart from the selections').
+fn final_starts(c: &DqnConfig) -> (u32, u64) {
+    (c.final_starts_per_segment, derived_seed(c.seed, FINAL_SEED_SALT, 0))
 }
 
 /// A ChaCha generator's position, so a resumed run draws the same numbers.
@@ -857,7 +858,7 @@ impl Trainer {
     fn judge_finalists(&mut self) -> Result<(), TrainError> {
         self.keep_played_ahead();
         let played_ahead: usize = self.run.candidates.iter().map(|c| c.final_played.count()).sum();
-        let (starts, seed) = (self.spec.config.final_starts_per_segment, final_seed(self.spec.config.seed));
+        let (starts, seed) = final_starts(&self.spec.config);
         loop {
             let (finals, unsettled) = self.finals_so_far()?;
             let Some(i) = unsettled else {
@@ -889,9 +890,9 @@ impl Trainer {
             self.finals_settled = true;
             return Ok(());
         };
-        let (c, candidate) = (&self.spec.config, &self.run.candidates[i]);
+        let ((starts, seed), candidate) = (final_starts(&self.spec.config), &self.run.candidates[i]);
         let stop = final_stop(&finals, candidate);
-        self.judge.play_ahead(candidate.weights.clone(), c.final_starts_per_segment, final_seed(c.seed), stop, &candidate.final_played)?;
+        self.judge.play_ahead(candidate.weights.clone(), starts, seed, stop, &candidate.final_played)?;
         self.ahead_for = Some(candidate.record.episode);
         Ok(())
     }
@@ -908,7 +909,7 @@ impl Trainer {
     /// The final judgement as far as the episodes played settle it: each candidate's record and
     /// how it went, in order, up to the first candidate they do not settle (its index).
     fn finals_so_far(&self) -> Result<(Vec<(SelectionRecord, String)>, Option<usize>), TrainError> {
-        let (starts, seed) = (self.spec.config.final_starts_per_segment, final_seed(self.spec.config.seed));
+        let (starts, seed) = final_starts(&self.spec.config);
         let mut finals = Vec::with_capacity(self.run.candidates.len());
         for (i, candidate) in self.run.candidates.iter().enumerate() {
             match self.judge.judge().settled(&candidate.weights, starts, seed, final_stop(&finals, candidate), &candidate.final_played)? {
