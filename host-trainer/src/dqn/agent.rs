@@ -4,11 +4,12 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::nn::loss::HuberLossConfig;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use policy_core::{DenseLayer, FloatNetwork, N_ACTIONS, Symmetry};
 
+use super::adam::OnePassAdam;
 use super::config::{DqnConfig, LearningRateSchedule, LossKind};
 use super::network::{QNetwork, tensor_values};
 use super::normalise::Normaliser;
@@ -47,6 +48,47 @@ pub fn lower_by_advantage(targets: &mut [f32], q_target_states: &[f32], actions:
 
 fn argmax(values: &[f32]) -> usize {
     values.iter().enumerate().fold(0, |best, (i, &v)| if v > values[best] { i } else { best })
+}
+
+/// The phases of one update, in the order they run; each lap ends the phase it names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UpdatePhase {
+    Start,
+    /// Normalising the batch and building its tensors (data transfer into burn).
+    Inputs,
+    /// The graph-free forward passes (target network, double DQN's online argmax) and the
+    /// TD targets.
+    Targets,
+    /// The online network's forward pass with autodiff, and the loss.
+    Forward,
+    /// Backpropagation into parameter gradients.
+    Backward,
+    /// Adam's step, which builds the updated online network.
+    Optimiser,
+}
+
+/// Seconds spent in each [`UpdatePhase`] over the updates timed with it.
+#[derive(Debug, Clone)]
+pub struct PhaseClock {
+    last: std::time::Instant,
+    /// Indexed by `UpdatePhase as usize`; `Start` stays 0.
+    pub seconds: [f64; 6],
+}
+
+impl Default for PhaseClock {
+    fn default() -> Self {
+        Self { last: std::time::Instant::now(), seconds: [0.0; 6] }
+    }
+}
+
+impl PhaseClock {
+    fn lap(&mut self, phase: UpdatePhase) {
+        let now = std::time::Instant::now();
+        if phase != UpdatePhase::Start {
+            self.seconds[phase as usize] += (now - self.last).as_secs_f64();
+        }
+        self.last = now;
+    }
 }
 
 /// Online network (trained), target network (a frozen copy), Adam, and the input normalisation.
@@ -95,7 +137,7 @@ impl Agent {
             device,
             online,
             target,
-            optimizer: AdamConfig::new().init(),
+            optimizer: OnePassAdam::init(),
             normaliser,
             symmetry: config.symmetry,
             learning_rate: config.learning_rate_schedule(),
@@ -165,21 +207,40 @@ impl Agent {
 
     /// One gradient step on `batch`; returns the loss before the step.
     pub fn update(&mut self, batch: &Batch) -> f32 {
-        flushing_denormals(|| self.update_exact(batch))
+        flushing_denormals(|| self.update_exact(batch, None))
     }
 
-    fn update_exact(&mut self, batch: &Batch) -> f32 {
+    /// [`Agent::update`], adding the time of each of its phases to `clock` (bench's breakdown).
+    pub fn update_timed(&mut self, batch: &Batch, clock: &mut PhaseClock) -> f32 {
+        flushing_denormals(|| self.update_exact(batch, Some(clock)))
+    }
+
+    fn update_exact(&mut self, batch: &Batch, mut clock: Option<&mut PhaseClock>) -> f32 {
+        let mut lap = |phase: UpdatePhase| {
+            if let Some(clock) = clock.as_deref_mut() {
+                clock.lap(phase);
+            }
+        };
+        lap(UpdatePhase::Start);
         let b = batch.size;
         self.scratch_states.clear();
         self.scratch_next.clear();
         self.normaliser.apply(&batch.states, &mut self.scratch_states);
         self.normaliser.apply(&batch.next_states, &mut self.scratch_next);
+        let next = self.tensor(self.scratch_next.clone(), b, &self.plain);
+        let advantage_learning = self.advantage_learning > 0.0;
+        let plain_states = advantage_learning.then(|| self.tensor(self.scratch_states.clone(), b, &self.plain));
+        let states = self.tensor(self.scratch_states.clone(), b, &self.device);
+        let actions: Vec<i64> = batch.actions.iter().map(|&a| a as i64).collect();
+        let actions = Tensor::<2, Int>::from_data(TensorData::new(actions, [b, 1]), &self.device);
+        lap(UpdatePhase::Inputs);
 
         // The target network values the next states and, for advantage learning, the states
         // themselves, in one pass of 2b rows.
-        let advantage_learning = self.advantage_learning > 0.0;
-        let next = self.tensor(self.scratch_next.clone(), b, &self.plain);
-        let target_input = if advantage_learning { Tensor::cat(vec![next.clone(), self.tensor(self.scratch_states.clone(), b, &self.plain)], 0) } else { next.clone() };
+        let target_input = match plain_states {
+            Some(states) => Tensor::cat(vec![next.clone(), states], 0),
+            None => next.clone(),
+        };
         let mut next_q_target = tensor_values(self.target.forward(target_input));
         let q_target_states = next_q_target.split_off(b * N_ACTIONS);
         let next_q_online = self.double_dqn.then(|| tensor_values(self.online.valid().forward(next)));
@@ -187,20 +248,24 @@ impl Agent {
         if advantage_learning {
             lower_by_advantage(&mut targets, &q_target_states, &batch.actions, self.advantage_learning);
         }
-
-        let states = self.tensor(self.scratch_states.clone(), b, &self.device);
-        let actions: Vec<i64> = batch.actions.iter().map(|&a| a as i64).collect();
-        let actions = Tensor::<2, Int>::from_data(TensorData::new(actions, [b, 1]), &self.device);
-        let q_taken = self.online.forward(states).gather(1, actions);
         let targets = self.tensor(targets, b, &self.device);
+        lap(UpdatePhase::Targets);
+
+        let q_taken = self.online.forward(states).gather(1, actions);
         let loss = match self.loss {
             LossKind::Mse => (q_taken - targets).square().mean(),
             LossKind::Huber => HuberLossConfig::new(self.huber_delta).init().forward(q_taken, targets, burn::nn::loss::Reduction::Mean),
         };
         let loss_value = tensor_values(loss.clone())[0];
+        lap(UpdatePhase::Forward);
         let grads = GradientsParams::from_grads(loss.backward(), &self.online);
-        self.online = self.optimizer.step(self.learning_rate.at(self.updates), self.online.clone(), grads);
+        lap(UpdatePhase::Backward);
+        // The step takes the network by value: with no other handle on its weights, Adam updates
+        // their buffers where they are instead of copying them. The target is only a placeholder.
+        let online = std::mem::replace(&mut self.online, self.target.clone());
+        self.online = self.optimizer.step(self.learning_rate.at(self.updates), online, grads);
         self.updates += 1;
+        lap(UpdatePhase::Optimiser);
         loss_value
     }
 
@@ -220,7 +285,7 @@ impl Agent {
         let target = ModuleRecord::load(dir.join(TARGET_FILE)).map_err(|e| err(TARGET_FILE, &e))?;
         self.online = self.online.clone().try_load_record(online).map_err(|e| err(ONLINE_FILE, &e))?;
         self.target = self.target.clone().try_load_record(target).map_err(|e| err(TARGET_FILE, &e))?;
-        self.optimizer = AdamConfig::new().init().load(dir.join(OPTIMIZER_FILE)).map_err(|e| err(OPTIMIZER_FILE, &e))?;
+        self.optimizer = OnePassAdam::init().load(dir.join(OPTIMIZER_FILE)).map_err(|e| err(OPTIMIZER_FILE, &e))?;
         self.updates = updates;
         Ok(())
     }
@@ -296,6 +361,33 @@ mod tests {
         }
         agent.soft_sync_target(1.0, 1);
         assert_eq!(params(agent.target.dense_layers()), online, "tau 1 copies");
+    }
+
+    #[test]
+    fn an_update_timed_phase_by_phase_is_the_same_update() {
+        let config = DqnConfig { hidden_layers: vec![8, 8], ..DqnConfig::default() };
+        let d_in = policy_core::STACK_LEN * policy_core::OBS_LEN;
+        let state: Vec<f32> = (0..d_in).map(|i| (i % 7) as f32 * 0.1).collect();
+        let next: Vec<f32> = state.iter().map(|x| x + 0.05).collect();
+        let batch = Batch {
+            size: 2,
+            states: [state.clone(), next.clone()].concat(),
+            actions: vec![3, 8],
+            rewards: vec![1.0, -0.5],
+            discounts: vec![0.98, 0.0],
+            next_states: [next.clone(), state].concat(),
+        };
+        let agent = || Agent::new(&config, d_in, Normaliser::physical(policy_core::STACK_LEN), 5);
+        let (mut plain, mut timed) = (agent(), agent());
+        let mut clock = PhaseClock::default();
+        for _ in 0..3 {
+            assert_eq!(plain.update(&batch).to_bits(), timed.update_timed(&batch, &mut clock).to_bits());
+        }
+        assert_eq!(plain.export(policy_core::STACK_LEN), timed.export(policy_core::STACK_LEN));
+        assert_eq!(clock.seconds[UpdatePhase::Start as usize], 0.0);
+        for phase in [UpdatePhase::Inputs, UpdatePhase::Targets, UpdatePhase::Forward, UpdatePhase::Backward, UpdatePhase::Optimiser] {
+            assert!(clock.seconds[phase as usize] > 0.0, "{phase:?} was timed");
+        }
     }
 
     #[test]

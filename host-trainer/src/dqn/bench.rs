@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-use super::agent::Agent;
+use super::agent::{Agent, PhaseClock, UpdatePhase};
 use super::config::DqnConfig;
 use super::normalise::Normaliser;
 use super::replay::{ReplayBuffer, Transition};
@@ -18,10 +18,38 @@ pub struct DqnBench {
     /// One DQN update (target forward, online forward and backward, Adam step), batch 64.
     pub update_ms_batch64: f64,
     pub update_ms_batch256: f64,
+    /// Where the batch-64 update's time goes (the same timed updates, phase by phase).
+    pub update_phases_ms_batch64: UpdatePhasesMs,
+    /// The matrix products of one batch-64 update and nothing else, through gemm (what burn's
+    /// CPU backend calls) on plain buffers: the update's floor on this machine, in this run.
+    pub update_gemm_floor_ms_batch64: f64,
     /// One decision of the host's deployed path: push an observation on policy-core's
     /// `StateStack` and run its f32 forward pass (`Policy::act`) through the paper's 130-128x4-9
     /// network, with the tiled copy of its weights attached as `PolicyFile::load` does.
     pub decision_us: f64,
+}
+
+/// One update's phases ([`UpdatePhase`]), in milliseconds.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct UpdatePhasesMs {
+    pub inputs: f64,
+    pub targets: f64,
+    pub forward: f64,
+    pub backward: f64,
+    pub optimiser: f64,
+}
+
+impl UpdatePhasesMs {
+    fn per_update(clock: &PhaseClock, updates: usize) -> Self {
+        let ms = |phase: UpdatePhase| clock.seconds[phase as usize] * 1e3 / updates as f64;
+        Self {
+            inputs: ms(UpdatePhase::Inputs),
+            targets: ms(UpdatePhase::Targets),
+            forward: ms(UpdatePhase::Forward),
+            backward: ms(UpdatePhase::Backward),
+            optimiser: ms(UpdatePhase::Optimiser),
+        }
+    }
 }
 
 /// Measures on the calling thread with the paper's network and random data.
@@ -36,22 +64,24 @@ pub fn measure() -> DqnBench {
         replay.push(Transition { state: &state, action, reward: rng.random_range(-1.0..1.0), discount: config.gamma, next_state: &next });
     }
     let mut agent = Agent::new(&config, D_IN, Normaliser::identity(D_IN), 1);
+    let (warmup, timed) = (20, 200);
+    // Each update's phases are timed; their sum is the update's time.
     let mut update_ms = |batch_size: usize| {
         let mut batch = Default::default();
-        let (warmup, timed) = (20, 200);
-        let mut elapsed = 0.0;
+        let mut clock = PhaseClock::default();
         for i in 0..warmup + timed {
-            replay.sample_into(batch_size, &mut rng, &mut batch);
-            let t = Instant::now();
-            agent.update(&batch);
-            if i >= warmup {
-                elapsed += t.elapsed().as_secs_f64();
+            if i == warmup {
+                clock = PhaseClock::default();
             }
+            replay.sample_into(batch_size, &mut rng, &mut batch);
+            agent.update_timed(&batch, &mut clock);
         }
-        elapsed * 1e3 / timed as f64
+        let phases = UpdatePhasesMs::per_update(&clock, timed);
+        (clock.seconds.iter().sum::<f64>() * 1e3 / timed as f64, phases)
     };
-    let update_ms_batch64 = update_ms(64);
-    let update_ms_batch256 = update_ms(256);
+    let (update_ms_batch64, update_phases_ms_batch64) = update_ms(64);
+    let (update_ms_batch256, _) = update_ms(256);
+    let update_gemm_floor_ms_batch64 = gemm_floor_ms(&config, 64, warmup, timed);
     let bytes = agent.export(STACK_LEN).encode().unwrap_or_default();
     let network = Network::from_bytes(&bytes).ok();
     let tiles = network.as_ref().and_then(|network| network.transposed_weights().ok()).unwrap_or_default();
@@ -74,5 +104,49 @@ pub fn measure() -> DqnBench {
         }
         None => f64::NAN,
     };
-    DqnBench { update_ms_batch64, update_ms_batch256, decision_us }
+    DqnBench { update_ms_batch64, update_ms_batch256, update_phases_ms_batch64, update_gemm_floor_ms_batch64, decision_us }
+}
+
+/// Milliseconds for the matrix products one update of `config`'s network makes on a batch of
+/// `batch` rows, each one gemm call on plain row-major buffers: the target network's forward pass
+/// (on the next states, and on the states too for advantage learning), the online network's on the
+/// next states (double DQN) and on the states, then backpropagation's weight gradients of every
+/// layer and input gradients of every layer but the first.
+fn gemm_floor_ms(config: &DqnConfig, batch: usize, warmup: usize, timed: usize) -> f64 {
+    let mut widths = vec![D_IN];
+    widths.extend_from_slice(&config.hidden_layers);
+    widths.push(N_ACTIONS);
+    let target_rows = batch * if config.advantage_learning > 0.0 { 2 } else { 1 };
+    let online_rows = batch * if config.double_dqn { 2 } else { 1 };
+    let mut products = Vec::new();
+    for w in widths.windows(2) {
+        let (d_in, d_out) = (w[0], w[1]);
+        products.push((target_rows, d_out, d_in));
+        products.push((online_rows, d_out, d_in));
+        products.push((d_in, d_out, batch));
+    }
+    products.extend(widths.windows(2).skip(1).map(|w| (batch, w[0], w[1])));
+    let buffer = |len: usize| -> Vec<f32> { (0..len).map(|i| (i % 17) as f32 * 0.01).collect() };
+    let mut operands: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = products.iter().map(|&(m, n, k)| (buffer(m * k), buffer(k * n), vec![0.0; m * n])).collect();
+    let mut elapsed = 0.0;
+    for i in 0..warmup + timed {
+        let t = Instant::now();
+        for (&(m, n, k), (lhs, rhs, dst)) in products.iter().zip(operands.iter_mut()) {
+            // SAFETY: row-major buffers of exactly m x k, k x n and m x n, distinct and alive.
+            unsafe {
+                gemm::gemm(
+                    m, n, k,
+                    dst.as_mut_ptr(), 1, n as isize, false,
+                    lhs.as_ptr(), 1, k as isize,
+                    rhs.as_ptr(), 1, n as isize,
+                    0.0, 1.0, false, false, false, gemm::Parallelism::None,
+                );
+            }
+        }
+        std::hint::black_box(&operands);
+        if i >= warmup {
+            elapsed += t.elapsed().as_secs_f64();
+        }
+    }
+    elapsed * 1e3 / timed as f64
 }

@@ -4,6 +4,7 @@
 //! policy-core's f32 format every K updates and episodes are driven through its forward pass
 //! and its `StateStack`, so training and deployment run the same code.
 
+pub mod adam;
 pub mod agent;
 pub mod average;
 pub mod bench;
