@@ -168,10 +168,10 @@ pub fn run(args: &BenchArgs) -> Result<(), BenchError> {
     };
     let dqn = crate::dqn::bench::measure();
     println!("dqn: update {:.3} ms (batch 64), {:.3} ms (batch 256); decision {:.1} us", dqn.update_ms_batch64, dqn.update_ms_batch256, dqn.decision_us);
-    let p = dqn.update_phases_ms_batch64;
+    let (p, g) = (dqn.update_phases_ms_batch64, dqn.update_gemm_floor_ms_batch64);
     println!(
-        "dqn: batch-64 update by phase: inputs {:.3}, targets {:.3}, forward {:.3}, backward {:.3}, optimiser {:.3} ms; its matrix products alone through gemm {:.3} ms",
-        p.inputs, p.targets, p.forward, p.backward, p.optimiser, dqn.update_gemm_floor_ms_batch64
+        "dqn: batch-64 update by phase, ms (its matrix products alone through gemm): inputs {:.3}, targets {:.3} ({:.3}), forward {:.3} ({:.3}), backward {:.3} ({:.3}), optimiser {:.3}; in all {:.3} ({:.3})",
+        p.inputs, p.targets, g.targets, p.forward, g.forward, p.backward, g.backward, p.optimiser, p.total(), g.total()
     );
     if let Some(path) = &args.json {
         let shown = path.display().to_string();

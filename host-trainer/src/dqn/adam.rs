@@ -36,6 +36,46 @@ fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
     tensor.into_data().try_into_vec::<f32>().expect("Adam steps f32 parameters")
 }
 
+/// One step's scalars, as burn's Adam computes them.
+struct Coefficients {
+    first: bool,
+    beta_1: f32,
+    beta_2: f32,
+    combined_factor: f32,
+    denominator_epsilon: f32,
+    lr: f32,
+}
+
+impl Coefficients {
+    /// The pass in the widest vectors this CPU has: every lane does the same IEEE operations as
+    /// the scalar loop, so the results do not depend on the width.
+    fn apply_widest(&self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, checked just above.
+            return unsafe { self.apply_avx512(params, grad, m, v) };
+        }
+        self.apply(params, grad, m, v)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f")]
+    fn apply_avx512(&self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        self.apply(params, grad, m, v)
+    }
+
+    #[inline(always)]
+    fn apply(&self, params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let (f1, f2) = (1.0 - self.beta_1, 1.0 - self.beta_2);
+        for (((p, &g), m), v) in params.iter_mut().zip(grad).zip(m).zip(v) {
+            // burn starts the moments from the first gradient itself, not from 0 * beta + it.
+            *m = if self.first { g * f1 } else { *m * self.beta_1 + g * f1 };
+            *v = if self.first { g * g * f2 } else { *v * self.beta_2 + g * g * f2 };
+            *p -= *m * self.combined_factor / (v.sqrt() + self.denominator_epsilon) * self.lr;
+        }
+    }
+}
+
 impl Optimizer for OnePassAdam {
     type State<const D: usize> = AdamState<D>;
 
@@ -43,24 +83,20 @@ impl Optimizer for OnePassAdam {
         let (device, shape) = (tensor.device(), tensor.shape());
         let mut params = values(tensor);
         let grad = values(grad);
-        let (time, mut moment_1, mut moment_2) = match state {
-            Some(state) => (state.momentum.time + 1, Some(values(state.momentum.moment_1)), Some(values(state.momentum.moment_2))),
-            None => (1, None, None),
+        let (time, mut m, mut v) = match state {
+            Some(state) => (state.momentum.time + 1, values(state.momentum.moment_1), values(state.momentum.moment_2)),
+            None => (1, vec![0.0; grad.len()], vec![0.0; grad.len()]),
         };
-        let (f1, f2) = (1.0 - self.beta_1, 1.0 - self.beta_2);
-        let mut m = moment_1.take().unwrap_or_else(|| vec![0.0; grad.len()]);
-        let mut v = moment_2.take().unwrap_or_else(|| vec![0.0; grad.len()]);
-        let first = time == 1;
         let bias_correction2_sqrt = (1.0 - self.beta_2.powi(time as i32)).sqrt();
-        let combined_factor = bias_correction2_sqrt / (1.0 - self.beta_1.powi(time as i32));
-        let denominator_epsilon = self.epsilon * bias_correction2_sqrt;
-        let lr = lr as f32;
-        for (((p, &g), m), v) in params.iter_mut().zip(&grad).zip(&mut m).zip(&mut v) {
-            // burn starts the moments from the first gradient itself, not from 0 * beta + it.
-            *m = if first { g * f1 } else { *m * self.beta_1 + g * f1 };
-            *v = if first { g * g * f2 } else { *v * self.beta_2 + g * g * f2 };
-            *p -= *m * combined_factor / (v.sqrt() + denominator_epsilon) * lr;
-        }
+        let step = Coefficients {
+            first: time == 1,
+            beta_1: self.beta_1,
+            beta_2: self.beta_2,
+            combined_factor: bias_correction2_sqrt / (1.0 - self.beta_1.powi(time as i32)),
+            denominator_epsilon: self.epsilon * bias_correction2_sqrt,
+            lr: lr as f32,
+        };
+        step.apply_widest(&mut params, &grad, &mut m, &mut v);
         let tensor = |values: Vec<f32>| Tensor::from_data(TensorData::new(values, shape.clone()), &device);
         let momentum = AdaptiveMomentumState::new(time, tensor(m), tensor(v));
         (tensor(params), Some(AdamState::new(momentum)))
@@ -87,12 +123,13 @@ mod tests {
     #[test]
     fn one_pass_adam_takes_burns_adam_steps_to_the_bit() {
         let device = Device::flex().autodiff();
-        let start = QNetwork::seeded(6, &[5, 4], &device, 11);
+        // Widths past 16 lanes, so the vector pass and its scalar tail both run.
+        let start = QNetwork::seeded(20, &[40, 23], &device, 11);
         let (mut ours, mut burns) = (start.clone(), start);
         let (mut ours_optimiser, mut burns_optimiser) = (OnePassAdam::init(), AdamConfig::new().init());
         for step in 0..25 {
-            let input: Vec<f32> = (0..3 * 6).map(|i| ((i * 7 + step * 3) % 11) as f32 * 0.1 - 0.5).collect();
-            let input = Tensor::<2>::from_data(TensorData::new(input, [3, 6]), &device);
+            let input: Vec<f32> = (0..3 * 20).map(|i| ((i * 7 + step * 3) % 11) as f32 * 0.1 - 0.5).collect();
+            let input = Tensor::<2>::from_data(TensorData::new(input, [3, 20]), &device);
             let lr = if step < 10 { 1e-3 } else { 3e-4 };
             let grads = |network: &QNetwork| GradientsParams::from_grads(network.forward(input.clone()).square().mean().backward(), network);
             let (ours_grads, burns_grads) = (grads(&ours), grads(&burns));
@@ -100,6 +137,6 @@ mod tests {
             burns = burns_optimiser.step(lr, burns.clone(), burns_grads);
             assert_eq!(bits(&ours), bits(&burns), "step {step}");
         }
-        assert_ne!(bits(&ours), bits(&QNetwork::seeded(6, &[5, 4], &device, 11)), "the steps moved the weights");
+        assert_ne!(bits(&ours), bits(&QNetwork::seeded(20, &[40, 23], &device, 11)), "the steps moved the weights");
     }
 }

@@ -82,7 +82,8 @@ impl Default for PhaseClock {
 }
 
 impl PhaseClock {
-    fn lap(&mut self, phase: UpdatePhase) {
+    /// Ends the phase `phase` names (`Start` begins the first).
+    pub(super) fn lap(&mut self, phase: UpdatePhase) {
         let now = std::time::Instant::now();
         if phase != UpdatePhase::Start {
             self.seconds[phase as usize] += (now - self.last).as_secs_f64();

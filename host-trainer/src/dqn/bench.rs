@@ -20,9 +20,11 @@ pub struct DqnBench {
     pub update_ms_batch256: f64,
     /// Where the batch-64 update's time goes (the same timed updates, phase by phase).
     pub update_phases_ms_batch64: UpdatePhasesMs,
-    /// The matrix products of one batch-64 update and nothing else, through gemm (what burn's
-    /// CPU backend calls) on plain buffers: the update's floor on this machine, in this run.
-    pub update_gemm_floor_ms_batch64: f64,
+    /// The same phases' matrix products and nothing else, through gemm (what burn's CPU backend
+    /// calls) on plain buffers: the update's floor on this machine, in this run. Each phase's
+    /// time above its floor is burn's cost: autodiff's in forward and backward, data transfer in
+    /// inputs, Adam in optimiser.
+    pub update_gemm_floor_ms_batch64: UpdatePhasesMs,
     /// One decision of the host's deployed path: push an observation on policy-core's
     /// `StateStack` and run its f32 forward pass (`Policy::act`) through the paper's 130-128x4-9
     /// network, with the tiled copy of its weights attached as `PolicyFile::load` does.
@@ -40,6 +42,10 @@ pub struct UpdatePhasesMs {
 }
 
 impl UpdatePhasesMs {
+    pub fn total(&self) -> f64 {
+        self.inputs + self.targets + self.forward + self.backward + self.optimiser
+    }
+
     fn per_update(clock: &PhaseClock, updates: usize) -> Self {
         let ms = |phase: UpdatePhase| clock.seconds[phase as usize] * 1e3 / updates as f64;
         Self {
@@ -65,8 +71,8 @@ pub fn measure() -> DqnBench {
     }
     let mut agent = Agent::new(&config, D_IN, Normaliser::identity(D_IN), 1);
     let (warmup, timed) = (20, 200);
-    // Each update's phases are timed; their sum is the update's time.
-    let mut update_ms = |batch_size: usize| {
+    // Each update is timed phase by phase; the phases add up to the update.
+    let mut update_phases_ms = |batch_size: usize| {
         let mut batch = Default::default();
         let mut clock = PhaseClock::default();
         for i in 0..warmup + timed {
@@ -76,11 +82,11 @@ pub fn measure() -> DqnBench {
             replay.sample_into(batch_size, &mut rng, &mut batch);
             agent.update_timed(&batch, &mut clock);
         }
-        let phases = UpdatePhasesMs::per_update(&clock, timed);
-        (clock.seconds.iter().sum::<f64>() * 1e3 / timed as f64, phases)
+        UpdatePhasesMs::per_update(&clock, timed)
     };
-    let (update_ms_batch64, update_phases_ms_batch64) = update_ms(64);
-    let (update_ms_batch256, _) = update_ms(256);
+    let update_phases_ms_batch64 = update_phases_ms(64);
+    let update_ms_batch256 = update_phases_ms(256).total();
+    let update_ms_batch64 = update_phases_ms_batch64.total();
     let update_gemm_floor_ms_batch64 = gemm_floor_ms(&config, 64, warmup, timed);
     let bytes = agent.export(STACK_LEN).encode().unwrap_or_default();
     let network = Network::from_bytes(&bytes).ok();
@@ -107,46 +113,53 @@ pub fn measure() -> DqnBench {
     DqnBench { update_ms_batch64, update_ms_batch256, update_phases_ms_batch64, update_gemm_floor_ms_batch64, decision_us }
 }
 
-/// Milliseconds for the matrix products one update of `config`'s network makes on a batch of
-/// `batch` rows, each one gemm call on plain row-major buffers: the target network's forward pass
-/// (on the next states, and on the states too for advantage learning), the online network's on the
-/// next states (double DQN) and on the states, then backpropagation's weight gradients of every
-/// layer and input gradients of every layer but the first.
-fn gemm_floor_ms(config: &DqnConfig, batch: usize, warmup: usize, timed: usize) -> f64 {
+/// The matrix products one update of `config`'s network makes on a batch of `batch` rows, phase
+/// by phase, each one gemm call on plain row-major buffers, in milliseconds:
+/// - targets: the target network's forward pass (on the next states, and on the states too for
+///   advantage learning) and the online network's on the next states (double DQN);
+/// - forward: the online network's on the states;
+/// - backward: the weight gradients of every layer, the input gradients of every layer but the
+///   first.
+///
+/// Inputs and the optimiser make none.
+fn gemm_floor_ms(config: &DqnConfig, batch: usize, warmup: usize, timed: usize) -> UpdatePhasesMs {
     let mut widths = vec![D_IN];
     widths.extend_from_slice(&config.hidden_layers);
     widths.push(N_ACTIONS);
+    let layers = || widths.windows(2).map(|w| (w[0], w[1]));
     let target_rows = batch * if config.advantage_learning > 0.0 { 2 } else { 1 };
-    let online_rows = batch * if config.double_dqn { 2 } else { 1 };
-    let mut products = Vec::new();
-    for w in widths.windows(2) {
-        let (d_in, d_out) = (w[0], w[1]);
-        products.push((target_rows, d_out, d_in));
-        products.push((online_rows, d_out, d_in));
-        products.push((d_in, d_out, batch));
-    }
-    products.extend(widths.windows(2).skip(1).map(|w| (batch, w[0], w[1])));
+    let graph_free_online_rows = if config.double_dqn { batch } else { 0 };
+    // (m, n, k) of each product, by phase.
+    let phases: Vec<(UpdatePhase, Vec<(usize, usize, usize)>)> = vec![
+        (UpdatePhase::Targets, layers().flat_map(|(d_in, d_out)| [(target_rows, d_out, d_in), (graph_free_online_rows, d_out, d_in)]).filter(|p| p.0 > 0).collect()),
+        (UpdatePhase::Forward, layers().map(|(d_in, d_out)| (batch, d_out, d_in)).collect()),
+        (UpdatePhase::Backward, layers().map(|(d_in, d_out)| (d_in, d_out, batch)).chain(layers().skip(1).map(|(d_in, d_out)| (batch, d_in, d_out))).collect()),
+    ];
     let buffer = |len: usize| -> Vec<f32> { (0..len).map(|i| (i % 17) as f32 * 0.01).collect() };
-    let mut operands: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = products.iter().map(|&(m, n, k)| (buffer(m * k), buffer(k * n), vec![0.0; m * n])).collect();
-    let mut elapsed = 0.0;
+    let mut operands: Vec<Vec<(Vec<f32>, Vec<f32>, Vec<f32>)>> =
+        phases.iter().map(|(_, products)| products.iter().map(|&(m, n, k)| (buffer(m * k), buffer(k * n), vec![0.0; m * n])).collect()).collect();
+    let mut clock = PhaseClock::default();
     for i in 0..warmup + timed {
-        let t = Instant::now();
-        for (&(m, n, k), (lhs, rhs, dst)) in products.iter().zip(operands.iter_mut()) {
-            // SAFETY: row-major buffers of exactly m x k, k x n and m x n, distinct and alive.
-            unsafe {
-                gemm::gemm(
-                    m, n, k,
-                    dst.as_mut_ptr(), 1, n as isize, false,
-                    lhs.as_ptr(), 1, k as isize,
-                    rhs.as_ptr(), 1, n as isize,
-                    0.0, 1.0, false, false, false, gemm::Parallelism::None,
-                );
-            }
+        if i == warmup {
+            clock = PhaseClock::default();
         }
-        std::hint::black_box(&operands);
-        if i >= warmup {
-            elapsed += t.elapsed().as_secs_f64();
+        clock.lap(UpdatePhase::Start);
+        for ((phase, products), operands) in phases.iter().zip(operands.iter_mut()) {
+            for (&(m, n, k), (lhs, rhs, dst)) in products.iter().zip(operands.iter_mut()) {
+                // SAFETY: row-major buffers of exactly m x k, k x n and m x n, distinct and alive.
+                unsafe {
+                    gemm::gemm(
+                        m, n, k,
+                        dst.as_mut_ptr(), 1, n as isize, false,
+                        lhs.as_ptr(), 1, k as isize,
+                        rhs.as_ptr(), 1, n as isize,
+                        0.0, 1.0, false, false, false, gemm::Parallelism::None,
+                    );
+                }
+            }
+            std::hint::black_box(&operands);
+            clock.lap(*phase);
         }
     }
-    elapsed * 1e3 / timed as f64
+    UpdatePhasesMs::per_update(&clock, timed)
 }
