@@ -80,4 +80,9 @@ for sim in doc["sim"]:
     assert len(sim["rounds_control_steps_per_s"]) == 3 and all(v > 0 for v in sim["rounds_control_steps_per_s"]), sim
 one, two = ([s["rounds_control_steps_per_s"] for s in doc["sim"] if s["threads"] == n][0] for n in (1, 2))
 assert abs(doc["sim_two_thread_speed_up"] - sorted(b / a for a, b in zip(one, two))[1]) < 1e-9, doc["sim_two_thread_speed_up"]
+# The learner's phases add up to its update; each phase with matrix products has a gemm floor.
+dqn = doc["dqn"]
+phases, floor = dqn["update_phases_ms_batch64"], dqn["update_gemm_floor_ms_batch64"]
+assert all(v > 0 for v in phases.values()) and abs(sum(phases.values()) - dqn["update_ms_batch64"]) < 1e-9, dqn
+assert all(floor[p] > 0 for p in ["targets", "forward", "backward"]) and floor["inputs"] == floor["optimiser"] == 0, floor
 PY
