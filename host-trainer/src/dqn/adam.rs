@@ -31,9 +31,26 @@ impl OnePassAdam {
     }
 }
 
-fn values<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
-    // Every parameter and gradient here is f32 (the Q-network's).
-    tensor.into_data().try_into_vec::<f32>().expect("Adam steps f32 parameters")
+/// The values of a tensor, as burn's own buffer: read and written where they are, not copied.
+struct Values(TensorData);
+
+impl Values {
+    fn of<const D: usize>(tensor: Tensor<D>) -> Self {
+        Self(tensor.into_data())
+    }
+
+    fn slice(&self) -> &[f32] {
+        // Every parameter, gradient and moment here is f32 (the Q-network's).
+        self.0.as_slice::<f32>().expect("Adam steps f32 parameters")
+    }
+
+    fn slice_mut(&mut self) -> &mut [f32] {
+        self.0.as_mut_slice::<f32>().expect("Adam steps f32 parameters")
+    }
+
+    fn into_tensor<const D: usize>(self, device: &Device) -> Tensor<D> {
+        Tensor::from_data(self.0, device)
+    }
 }
 
 /// One step's scalars, as burn's Adam computes them.
@@ -80,13 +97,13 @@ impl Optimizer for OnePassAdam {
     type State<const D: usize> = AdamState<D>;
 
     fn step<const D: usize>(&self, lr: LearningRate, tensor: Tensor<D>, grad: Tensor<D>, state: Option<Self::State<D>>) -> (Tensor<D>, Option<Self::State<D>>) {
-        let (device, shape) = (tensor.device(), tensor.shape());
-        let mut params = values(tensor);
-        let grad = values(grad);
+        let device = tensor.device();
+        let zeros = || Values(TensorData::zeros::<f32, _>(tensor.shape()));
         let (time, mut m, mut v) = match state {
-            Some(state) => (state.momentum.time + 1, values(state.momentum.moment_1), values(state.momentum.moment_2)),
-            None => (1, vec![0.0; grad.len()], vec![0.0; grad.len()]),
+            Some(state) => (state.momentum.time + 1, Values::of(state.momentum.moment_1), Values::of(state.momentum.moment_2)),
+            None => (1, zeros(), zeros()),
         };
+        let (mut params, grad) = (Values::of(tensor), Values::of(grad));
         let bias_correction2_sqrt = (1.0 - self.beta_2.powi(time as i32)).sqrt();
         let step = Coefficients {
             first: time == 1,
@@ -96,10 +113,9 @@ impl Optimizer for OnePassAdam {
             denominator_epsilon: self.epsilon * bias_correction2_sqrt,
             lr: lr as f32,
         };
-        step.apply_widest(&mut params, &grad, &mut m, &mut v);
-        let tensor = |values: Vec<f32>| Tensor::from_data(TensorData::new(values, shape.clone()), &device);
-        let momentum = AdaptiveMomentumState::new(time, tensor(m), tensor(v));
-        (tensor(params), Some(AdamState::new(momentum)))
+        step.apply_widest(params.slice_mut(), grad.slice(), m.slice_mut(), v.slice_mut());
+        let momentum = AdaptiveMomentumState::new(time, m.into_tensor(&device), v.into_tensor(&device));
+        (params.into_tensor(&device), Some(AdamState::new(momentum)))
     }
 
     fn to_device<const D: usize>(mut state: Self::State<D>, device: &Device) -> Self::State<D> {
