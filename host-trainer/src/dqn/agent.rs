@@ -67,17 +67,22 @@ pub enum UpdatePhase {
     Optimiser,
 }
 
+impl UpdatePhase {
+    /// How many phases there are, `Start` included.
+    pub const COUNT: usize = UpdatePhase::Optimiser as usize + 1;
+}
+
 /// Seconds spent in each [`UpdatePhase`] over the updates timed with it.
 #[derive(Debug, Clone)]
 pub struct PhaseClock {
     last: std::time::Instant,
     /// Indexed by `UpdatePhase as usize`; `Start` stays 0.
-    pub seconds: [f64; 6],
+    pub seconds: [f64; UpdatePhase::COUNT],
 }
 
 impl Default for PhaseClock {
     fn default() -> Self {
-        Self { last: std::time::Instant::now(), seconds: [0.0; 6] }
+        Self { last: std::time::Instant::now(), seconds: [0.0; UpdatePhase::COUNT] }
     }
 }
 

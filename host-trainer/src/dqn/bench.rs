@@ -74,15 +74,10 @@ pub fn measure() -> DqnBench {
     // Each update is timed phase by phase; the phases add up to the update.
     let mut update_phases_ms = |batch_size: usize| {
         let mut batch = Default::default();
-        let mut clock = PhaseClock::default();
-        for i in 0..warmup + timed {
-            if i == warmup {
-                clock = PhaseClock::default();
-            }
+        time_phases(warmup, timed, |clock| {
             replay.sample_into(batch_size, &mut rng, &mut batch);
-            agent.update_timed(&batch, &mut clock);
-        }
-        UpdatePhasesMs::per_update(&clock, timed)
+            agent.update_timed(&batch, clock);
+        })
     };
     let update_phases_ms_batch64 = update_phases_ms(64);
     let update_ms_batch256 = update_phases_ms(256).total();
@@ -138,11 +133,7 @@ fn gemm_floor_ms(config: &DqnConfig, batch: usize, warmup: usize, timed: usize) 
     let buffer = |len: usize| -> Vec<f32> { (0..len).map(|i| (i % 17) as f32 * 0.01).collect() };
     let mut operands: Vec<Vec<(Vec<f32>, Vec<f32>, Vec<f32>)>> =
         phases.iter().map(|(_, products)| products.iter().map(|&(m, n, k)| (buffer(m * k), buffer(k * n), vec![0.0; m * n])).collect()).collect();
-    let mut clock = PhaseClock::default();
-    for i in 0..warmup + timed {
-        if i == warmup {
-            clock = PhaseClock::default();
-        }
+    time_phases(warmup, timed, |clock| {
         clock.lap(UpdatePhase::Start);
         for ((phase, products), operands) in phases.iter().zip(operands.iter_mut()) {
             for (&(m, n, k), (lhs, rhs, dst)) in products.iter().zip(operands.iter_mut()) {
@@ -160,6 +151,18 @@ fn gemm_floor_ms(config: &DqnConfig, batch: usize, warmup: usize, timed: usize) 
             std::hint::black_box(&operands);
             clock.lap(*phase);
         }
+    })
+}
+
+/// Runs `step` `warmup + timed` times on one clock, restarted after the warm-up, and returns the
+/// timed runs' mean phases.
+fn time_phases(warmup: usize, timed: usize, mut step: impl FnMut(&mut PhaseClock)) -> UpdatePhasesMs {
+    let mut clock = PhaseClock::default();
+    for i in 0..warmup + timed {
+        if i == warmup {
+            clock = PhaseClock::default();
+        }
+        step(&mut clock);
     }
     UpdatePhasesMs::per_update(&clock, timed)
 }
