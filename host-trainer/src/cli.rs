@@ -10,7 +10,7 @@ use serde::Serialize;
 use crate::baseline::{Baseline, OpenLoop, ScriptError};
 use crate::controller::ControllerFactory;
 use crate::env::{EnvError, Segment};
-use crate::scenario::{Scenario, ScenarioError};
+use crate::scenario::{ObservationSource, Scenario, ScenarioError};
 use crate::trained::{PolicyFile, TrainedPolicyError, shipped_policy};
 
 /// `--scenario`, defaulting to the nominal built-in world.
@@ -19,11 +19,15 @@ pub struct ScenarioArg {
     /// Physical scenario (TOML); default: the built-in one (scenarios/default.toml).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// What the controller observes: the simulator's state, or the estimate from the robot's
+    /// modelled sensors; default: the scenario's `sensors.observation`.
+    #[arg(long, value_enum)]
+    pub observation: Option<ObservationSource>,
 }
 
 impl ScenarioArg {
     pub fn load(&self) -> Result<Scenario, ScenarioError> {
-        load_or(self.scenario.as_deref(), Scenario::default)
+        load_or(self.scenario.as_deref(), Scenario::default, self.observation)
     }
 
     /// The file, or the built-in world, for titles.
@@ -38,11 +42,14 @@ pub struct RandomizedScenarioArg {
     /// Physical scenario (TOML); default: the built-in randomised one (scenarios/randomized.toml).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// What the controller observes (see `eval --help`); default: the scenario's.
+    #[arg(long, value_enum)]
+    pub observation: Option<ObservationSource>,
 }
 
 impl RandomizedScenarioArg {
     pub fn load(&self) -> Result<Scenario, ScenarioError> {
-        load_or(self.scenario.as_deref(), Scenario::randomized)
+        load_or(self.scenario.as_deref(), Scenario::randomized, self.observation)
     }
 
     /// The file, or the built-in worlds, for messages.
@@ -51,8 +58,12 @@ impl RandomizedScenarioArg {
     }
 }
 
-fn load_or(path: Option<&Path>, built_in: fn() -> Scenario) -> Result<Scenario, ScenarioError> {
-    path.map_or_else(|| Ok(built_in()), Scenario::from_file)
+fn load_or(path: Option<&Path>, built_in: fn() -> Scenario, observation: Option<ObservationSource>) -> Result<Scenario, ScenarioError> {
+    let mut scenario = path.map_or_else(|| Ok(built_in()), Scenario::from_file)?;
+    if let Some(observation) = observation {
+        scenario.sensors.observation = observation;
+    }
+    Ok(scenario)
 }
 
 fn name_or(path: Option<&Path>, built_in: &str) -> String {

@@ -13,7 +13,8 @@ use rapier3d::math::Vector;
 use serde::{Deserialize, Serialize};
 
 use crate::randomize::{Draw, RandomizeError, standard_normal};
-use crate::scenario::{Scenario, ScenarioError};
+use crate::robot_view::RobotView;
+use crate::scenario::{ObservationSource, Scenario, ScenarioError};
 use crate::sim::world::SimError;
 use crate::sim::motor::SprocketVelocities;
 use crate::sim::{RobotState, SimWorld, SpherePlacement};
@@ -139,10 +140,16 @@ pub struct Info {
     /// centre of mass, or left the footprint last through the rear edge. Going round it, or not
     /// having passed it, is `false`.
     pub went_over: bool,
+    /// The sphere's centre is under the robot's footprint now: the robot is on it.
+    pub sphere_under_robot: bool,
     pub sphere_position_m: [f32; 3],
     pub robot: RobotPose,
     /// Sprocket speeds after the motor lag, (right, left).
     pub drive_rad_s: [f32; 2],
+    /// With the estimated observation: sensor samples the estimator refused, and control
+    /// steps whose command was a stop for them. 0 on the true state.
+    pub refused_samples: u32,
+    pub fault_stops: u32,
 }
 
 impl Info {
@@ -154,6 +161,8 @@ impl Info {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepResult {
     pub observation: Observation,
+    /// The simulator's state at the same moment: what `observation` estimates.
+    pub truth: Observation,
     pub reward: f32,
     pub done: bool,
     pub info: Info,
@@ -243,8 +252,11 @@ pub struct Env {
     noise_rng: ChaCha8Rng,
     /// Track commands chosen but not yet applied (the drawn command latency).
     queued_commands: VecDeque<TrackCommand>,
-    /// What the controller sees: the true state plus this episode's bias and noise.
+    /// What the controller sees: the true state plus this episode's bias and noise, or the
+    /// estimate from the robot's sensors.
     observed: Observation,
+    /// The sensors and estimator, with `sensors.observation = "estimated"`.
+    robot_view: Option<RobotView>,
     world: SimWorld,
     entry_p_m: f32,
     steps: u32,
@@ -277,6 +289,7 @@ impl Env {
             noise_rng: ChaCha8Rng::seed_from_u64(0),
             queued_commands: VecDeque::new(),
             observed: Observation::default(),
+            robot_view: None,
             world,
             entry_p_m: 0.0,
             steps: 0,
@@ -329,9 +342,12 @@ impl Env {
         self.queued_commands = std::iter::repeat_n(TrackCommand::STOP, draw.as_ref().map_or(0, |d| d.command_latency_steps as usize)).collect();
         self.draw = draw;
         self.noise_rng = ChaCha8Rng::seed_from_u64(rng.random());
+        let sensor_rng = ChaCha8Rng::seed_from_u64(rng.random());
         self.steps = 0;
         self.end = None;
         self.footprint = footprint_of(&self.episode_scenario, &self.world);
+        self.robot_view = (self.scenario.sensors.observation == ObservationSource::Estimated)
+            .then(|| RobotView::start(&self.scenario, &self.episode_scenario, sensor_rng, &self.world.robot_state(), self.entry_p_m));
         self.observed = self.observe();
         self.observed
     }
@@ -352,9 +368,12 @@ impl Env {
 
     /// One control step (task.control_step_s) with the action's track command. Stepping an
     /// episode that has ended changes nothing and returns its final state again with reward 0.
-    /// With a drawn command latency L the tracks follow the action chosen L steps earlier.
+    /// With a drawn command latency L the tracks follow the action chosen L steps earlier. On
+    /// the estimated observation, a sensor fault in the last control step makes it a stop.
     pub fn step(&mut self, action: Action) -> StepResult {
-        self.queued_commands.push_back(action.track_command());
+        let chosen = action.track_command();
+        let decided = self.robot_view.as_mut().map_or(chosen, |view| view.gate(chosen));
+        self.queued_commands.push_back(decided);
         let command = self.queued_commands.pop_front().unwrap_or(TrackCommand::STOP);
         self.step_with(|_, _| command)
     }
@@ -363,20 +382,23 @@ impl Env {
     /// drive)` is asked before each one (host-in-the-loop: the drives follow what arrives over CAN).
     pub fn step_with(&mut self, mut command_at: impl FnMut(f32, SprocketVelocities) -> TrackCommand) -> StepResult {
         if self.end.is_some() {
-            return StepResult { observation: self.observed, reward: 0.0, done: true, info: self.info() };
+            return StepResult { observation: self.observed, truth: self.true_observation(), reward: 0.0, done: true, info: self.info() };
         }
         for _ in 0..self.scenario.substeps() {
             let command = command_at(self.world.time_s(), self.world.drive());
             self.world.step(command);
             let robot = self.world.robot_state();
             self.footprint.update(robot.to_robot_frame(self.world.sphere_position_m()));
+            if let Some(view) = &mut self.robot_view {
+                view.sense(&robot, self.world.drive());
+            }
         }
         self.steps += 1;
         let truth = self.true_observation();
         self.end = self.end_reason(&truth);
         let reward = self.reward(&truth);
         self.observed = self.observe();
-        StepResult { observation: self.observed, reward, done: self.end.is_some(), info: self.info() }
+        StepResult { observation: self.observed, truth, reward, done: self.end.is_some(), info: self.info() }
     }
 
     /// What the controller was last given: the state with this episode's bias and noise.
@@ -384,8 +406,12 @@ impl Env {
         self.observed
     }
 
-    /// The true state plus bias and a fresh noise sample (the true state without randomisation).
+    /// The robot's estimate, or the true state plus bias and a fresh noise sample (the true
+    /// state without randomisation).
     fn observe(&mut self) -> Observation {
+        if let Some(view) = &mut self.robot_view {
+            return view.observe();
+        }
         let truth = self.true_observation();
         let Some(draw) = &self.draw else { return truth };
         let mut values = truth.to_array();
@@ -418,6 +444,7 @@ impl Env {
             time_s: self.world.time_s(),
             end: self.end,
             went_over: self.footprint.went_over(),
+            sphere_under_robot: self.footprint.inside(),
             sphere_position_m: self.world.sphere_position_m().to_array(),
             robot: RobotPose {
                 position_m: s.position_m.to_array(),
@@ -428,6 +455,8 @@ impl Env {
                 angvel_rad_s: s.angvel_rad_s.to_array(),
             },
             drive_rad_s: [drive.right_rad_s, drive.left_rad_s],
+            refused_samples: self.robot_view.as_ref().map_or(0, |v| v.refused_samples()),
+            fault_stops: self.robot_view.as_ref().map_or(0, |v| v.fault_stops()),
         }
     }
 
@@ -577,6 +606,44 @@ mod tests {
         let seen = nominal.step(Action::Forward).observation;
         assert_eq!(seen, nominal.true_observation());
         assert!(nominal.draw().is_none());
+    }
+
+    fn estimated(scenario: Scenario) -> Scenario {
+        Scenario { sensors: crate::scenario::SensorParams { observation: ObservationSource::Estimated, ..scenario.sensors }, ..scenario }
+    }
+
+    #[test]
+    fn the_estimate_follows_the_state_and_is_the_same_for_a_seed() {
+        let mut env = Env::new(estimated(randomized())).unwrap();
+        let run = |env: &mut Env| {
+            env.reset(5, Start::Segment(Segment::D3));
+            (0..30).map(|k| env.step(if k < 10 { Action::SpinCcw } else { Action::Forward })).collect::<Vec<_>>()
+        };
+        let steps = run(&mut env);
+        assert_eq!(steps, run(&mut env), "same seed, same sensor readings and estimate");
+        let last = steps.last().unwrap();
+        assert_ne!(last.observation, last.truth, "the robot's view is not the simulator's state");
+        let (o, t) = (last.observation, last.truth);
+        assert!((o.pitch_rad - t.pitch_rad).abs() < 0.06 && (o.roll_rad - t.roll_rad).abs() < 0.06, "{o:?} against {t:?}");
+        assert!((o.yaw_rate_rad_s - t.yaw_rate_rad_s).abs() < 0.05 && (o.x_m - t.x_m).abs() < 0.15, "{o:?} against {t:?}");
+        assert_eq!((last.info.refused_samples, last.info.fault_stops), (0, 0));
+    }
+
+    #[test]
+    fn lost_imu_samples_stop_the_tracks_and_are_counted() {
+        let lossy = Scenario { sensors: crate::scenario::SensorParams { imu_fault_probability: 1.0, ..Default::default() }, ..Scenario::default() };
+        let mut env = Env::new(estimated(lossy)).unwrap();
+        env.reset(0, Start::EntryP(0.0));
+        let first = env.step(Action::Forward);
+        assert_eq!(first.info.fault_stops, 0, "the first command was decided before any sample");
+        let mut last = first;
+        for _ in 0..5 {
+            last = env.step(Action::Forward);
+            assert!(last.observation.is_finite(), "the estimate holds: {:?}", last.observation);
+        }
+        assert_eq!(last.info.fault_stops, 5, "every later command is a stop");
+        assert_eq!(last.info.refused_samples, 6 * 25, "25 IMU samples per control step, all lost");
+        assert!(last.info.drive_rad_s.iter().all(|w| w.abs() < 0.1), "the drives have run down: {:?}", last.info.drive_rad_s);
     }
 
     #[test]

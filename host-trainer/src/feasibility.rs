@@ -331,7 +331,7 @@ mod tests {
 
     #[test]
     fn drawn_worlds_are_deterministic_by_seed_and_need_ranges() {
-        let randomized = ScenarioArg { scenario: Some(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/randomized.toml").into()) };
+        let randomized = ScenarioArg { scenario: Some(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/randomized.toml").into()), observation: None };
         let tiny = FeasibilityArgs { scenario: randomized, rounds: 1, population: 4, ..args(1) };
         let (a, b) = (search_draws(&tiny, 2).unwrap(), search_draws(&tiny, 2).unwrap());
         assert_eq!(a.worlds.len(), 2);

@@ -3,7 +3,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use host_trainer::{bench, eval, feasibility, golden, quantise, replay, robustness, train};
+use host_trainer::{bench, estimation, eval, feasibility, golden, quantise, replay, robustness, train};
 
 /// mimalloc keeps freed memory for reuse per thread. On this machine, alternating runs: `bench`'s
 /// batch-64 update 0.70-0.71 ms against 0.80-0.91 ms with glibc's malloc (three each); a
@@ -23,6 +23,8 @@ struct Cli {
 enum Command {
     /// Run a policy over many seeded starts per segment and report goal and went-over rates.
     Eval(eval::EvalArgs),
+    /// Measure the robot's state estimate against the simulator's state, per component, on the nominal and randomised worlds.
+    Estimation(estimation::EstimationArgs),
     /// Run a policy on each single-parameter extreme of a randomised scenario's ranges.
     Robustness(robustness::RobustnessArgs),
     /// Run one episode per listed segment: trajectory CSV, pictures and a 3D page.
@@ -73,6 +75,7 @@ fn run(command: Command) -> Result<(), Box<dyn std::error::Error>> {
     match command {
         Command::Eval(args) => eval::run(&args).map_err(Into::into),
         Command::Robustness(args) => robustness::run(&args),
+        Command::Estimation(args) => estimation::run(&args).map_err(Into::into),
         Command::Replay(args) => replay::run(&args).map_err(Into::into),
         Command::Feasibility(args) => feasibility::run(&args),
         Command::Bench(args) => bench::run(&args).map_err(Into::into),

@@ -21,7 +21,11 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 /// Scenario sections whose numeric keys may be randomised, in draw order.
-pub const SECTIONS: [&str; 5] = ["robot", "sphere", "ground", "task", "physics"];
+pub const SECTIONS: [&str; 6] = ["robot", "sphere", "ground", "task", "physics", "sensors"];
+
+/// The sensor section is drawn last, after the biases and the latency, so adding sensor ranges
+/// to a scenario leaves every world it drew before as it was.
+const SENSOR_SECTION: &str = "sensors.";
 
 /// Longest command latency accepted, in control steps (1 s at the paper's 0.1 s step).
 pub const MAX_LATENCY_STEPS: u32 = 10;
@@ -37,6 +41,8 @@ pub struct Randomization {
     pub ground: BTreeMap<String, Range>,
     pub task: BTreeMap<String, Range>,
     pub physics: BTreeMap<String, Range>,
+    /// The robot's sensors (`[sensors]`): noise densities, biases, rates' neighbours.
+    pub sensors: BTreeMap<String, Range>,
     /// Standard deviation of the Gaussian noise added to a state field at every step.
     pub observation_noise_std: BTreeMap<String, f32>,
     /// A bias drawn once per episode, uniformly in `[-b, b]`, added to a state field.
@@ -89,7 +95,7 @@ pub struct RandomizeError {
 impl Randomization {
     /// Every `(section.key, range)` in draw order.
     pub fn ranges(&self) -> impl Iterator<Item = (String, Range)> + '_ {
-        let sections = [&self.robot, &self.sphere, &self.ground, &self.task, &self.physics];
+        let sections = [&self.robot, &self.sphere, &self.ground, &self.task, &self.physics, &self.sensors];
         SECTIONS.into_iter().zip(sections).flat_map(|(section, keys)| keys.iter().map(move |(k, r)| (format!("{section}.{k}"), *r)))
     }
 
@@ -126,17 +132,21 @@ impl Randomization {
         Ok(())
     }
 
-    /// One episode's world. Draws every range in [`Randomization::ranges`] order, then the
-    /// biases in field order, then the latency, so a seed always gives the same world.
+    /// One episode's world. Draws every range but the sensors' in [`Randomization::ranges`]
+    /// order, then the biases in field order, then the latency, then the sensor ranges, so a
+    /// seed always gives the same world.
     pub fn draw(&self, rng: &mut impl Rng) -> Draw {
-        let values = self.ranges().map(|(key, [min, max])| (key, uniform(rng, min, max))).collect();
+        let (sensors, world): (Vec<_>, Vec<_>) = self.ranges().partition(|(key, _)| key.starts_with(SENSOR_SECTION));
+        let mut values: BTreeMap<String, f32> = world.into_iter().map(|(key, [min, max])| (key, uniform(rng, min, max))).collect();
         let mut observation_bias = [0.0; OBS_LEN];
         for (i, bias) in observation_bias.iter_mut().enumerate() {
             let b = self.observation_bias.get(FIELD_NAMES[i]).copied().unwrap_or(0.0);
             *bias = uniform(rng, -b, b);
         }
         let [lo, hi] = self.command_latency_steps;
-        Draw { values, observation_bias, command_latency_steps: rng.random_range(lo..=hi), rejected: false }
+        let command_latency_steps = rng.random_range(lo..=hi);
+        values.extend(sensors.into_iter().map(|(key, [min, max])| (key, uniform(rng, min, max))));
+        Draw { values, observation_bias, command_latency_steps, rejected: false }
     }
 
     /// These ranges with a training margin: each range grows by `margin` times its width, half
@@ -161,6 +171,7 @@ impl Randomization {
             ground: ranges(&self.ground),
             task: ranges(&self.task),
             physics: ranges(&self.physics),
+            sensors: ranges(&self.sensors),
             observation_noise_std: scaled(&self.observation_noise_std),
             observation_bias: scaled(&self.observation_bias),
             command_latency_steps: self.command_latency_steps,

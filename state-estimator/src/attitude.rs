@@ -36,13 +36,13 @@ impl Attitude {
     pub fn update(&mut self, config: &EstimatorConfig, gyro_body_rad_s: Vector3<f32>, force_body_m_s2: Vector3<f32>, dt_s: f32) {
         self.rate_body_rad_s = gyro_body_rad_s - self.bias_body_rad_s;
         let force = force_body_m_s2.norm();
-        let weight = (1.0 - libm::fabsf(force - config.gravity_m_s2) / (config.gravity_tolerance * config.gravity_m_s2)).max(0.0);
+        let weight = (1.0 - libm::fabsf(force - config.gravity_m_s2) / (config.tuning.gravity_tolerance * config.gravity_m_s2)).max(0.0);
         let correction = if weight > 0.0 {
             let measured_up = force_body_m_s2 / force;
             let estimated_up = self.world_to_body(Vector3::z());
             let error = measured_up.cross(&estimated_up) * weight;
-            self.bias_body_rad_s -= error * (config.gyro_bias_gain_rad_s2 * dt_s);
-            error * config.attitude_gain_rad_s
+            self.bias_body_rad_s -= error * (config.tuning.gyro_bias_gain_rad_s2 * dt_s);
+            error * config.tuning.attitude_gain_rad_s
         } else {
             Vector3::zeros()
         };

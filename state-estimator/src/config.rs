@@ -2,14 +2,29 @@
 
 use policy_core::nalgebra::UnitQuaternion;
 
-/// The estimator's parameters. The defaults are the shipped robot model (0.04 m sprockets,
-/// tracks 0.17 m apart) with an ICM-42688-P at 250 Hz, ±250 dps and ±4 g.
+/// The estimator's parameters: what it knows of the robot and its sensors ([`EstimatorConfig`]'s
+/// own fields, facts of the hardware) and how it weighs them ([`Tuning`]). The defaults are the
+/// shipped robot model (0.04 m sprockets) with an ICM-42688-P at 250 Hz, ±250 dps and ±4 g.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(default, deny_unknown_fields)]
 pub struct EstimatorConfig {
     /// IMU samples per second; each [`crate::Estimator::update_imu`] advances 1 / this.
     pub imu_rate_hz: f32,
     pub sprocket_radius_m: f32,
+    /// The sensors' full scales: a reading at or beyond one is refused.
+    pub gyro_full_scale_rad_s: f32,
+    pub accel_full_scale_m_s2: f32,
+    pub sprocket_full_scale_rad_s: f32,
+    /// How the IMU sits on the body (roll, pitch, yaw of the IMU axes in the body frame), as
+    /// calibrated.
+    pub imu_mounting_rad: [f32; 3],
+    pub gravity_m_s2: f32,
+    pub tuning: Tuning,
+}
+
+/// How the estimator weighs its sensors: the slip model and the filters' gains.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Tuning {
     /// Fraction of the belt speed the body moves forward on flat ground (longitudinal slip).
     pub track_efficiency: f32,
     /// Where the body turns about, ahead (+) of the origin: the instantaneous centres of
@@ -26,14 +41,19 @@ pub struct EstimatorConfig {
     /// How fast the IMU-integrated velocity is pulled to the odometry's; the IMU carries what
     /// happens faster than this.
     pub velocity_time_constant_s: f32,
-    /// The sensors' full scales: a reading at or beyond one is refused.
-    pub gyro_full_scale_rad_s: f32,
-    pub accel_full_scale_m_s2: f32,
-    pub sprocket_full_scale_rad_s: f32,
-    /// How the IMU sits on the body (roll, pitch, yaw of the IMU axes in the body frame), as
-    /// calibrated.
-    pub imu_mounting_rad: [f32; 3],
-    pub gravity_m_s2: f32,
+}
+
+impl Default for Tuning {
+    fn default() -> Self {
+        Self {
+            track_efficiency: 1.0,
+            icr_x_m: 0.0,
+            attitude_gain_rad_s: 1.0,
+            gyro_bias_gain_rad_s2: 0.02,
+            gravity_tolerance: 0.15,
+            velocity_time_constant_s: 0.3,
+        }
+    }
 }
 
 impl Default for EstimatorConfig {
@@ -41,17 +61,12 @@ impl Default for EstimatorConfig {
         Self {
             imu_rate_hz: 250.0,
             sprocket_radius_m: 0.04,
-            track_efficiency: 1.0,
-            icr_x_m: 0.0,
-            attitude_gain_rad_s: 1.0,
-            gyro_bias_gain_rad_s2: 0.02,
-            gravity_tolerance: 0.15,
-            velocity_time_constant_s: 0.3,
             gyro_full_scale_rad_s: 250.0 * core::f32::consts::PI / 180.0,
             accel_full_scale_m_s2: 4.0 * 9.80665,
             sprocket_full_scale_rad_s: 50.0,
             imu_mounting_rad: [0.0; 3],
             gravity_m_s2: 9.81,
+            tuning: Tuning::default(),
         }
     }
 }
@@ -86,9 +101,9 @@ impl EstimatorConfig {
         let positive = [
             ("imu_rate_hz", self.imu_rate_hz),
             ("sprocket_radius_m", self.sprocket_radius_m),
-            ("track_efficiency", self.track_efficiency),
-            ("gravity_tolerance", self.gravity_tolerance),
-            ("velocity_time_constant_s", self.velocity_time_constant_s),
+            ("tuning.track_efficiency", self.tuning.track_efficiency),
+            ("tuning.gravity_tolerance", self.tuning.gravity_tolerance),
+            ("tuning.velocity_time_constant_s", self.tuning.velocity_time_constant_s),
             ("gyro_full_scale_rad_s", self.gyro_full_scale_rad_s),
             ("accel_full_scale_m_s2", self.accel_full_scale_m_s2),
             ("sprocket_full_scale_rad_s", self.sprocket_full_scale_rad_s),
@@ -99,12 +114,12 @@ impl EstimatorConfig {
                 return Err(ConfigError { key, value, rule: "must be a finite number > 0" });
             }
         }
-        for (key, value) in [("attitude_gain_rad_s", self.attitude_gain_rad_s), ("gyro_bias_gain_rad_s2", self.gyro_bias_gain_rad_s2)] {
+        for (key, value) in [("tuning.attitude_gain_rad_s", self.tuning.attitude_gain_rad_s), ("tuning.gyro_bias_gain_rad_s2", self.tuning.gyro_bias_gain_rad_s2)] {
             if !(value.is_finite() && value >= 0.0) {
                 return Err(ConfigError { key, value, rule: "must be a finite number >= 0" });
             }
         }
-        for (key, value) in [("icr_x_m", self.icr_x_m), ("imu_mounting_rad", self.imu_mounting_rad.iter().copied().find(|v| !v.is_finite()).unwrap_or(0.0))] {
+        for (key, value) in [("tuning.icr_x_m", self.tuning.icr_x_m), ("imu_mounting_rad", self.imu_mounting_rad.iter().copied().find(|v| !v.is_finite()).unwrap_or(0.0))] {
             if !value.is_finite() {
                 return Err(ConfigError { key, value, rule: "must be a finite number" });
             }
@@ -125,7 +140,7 @@ mod tests {
         assert_eq!(e.key, "imu_rate_hz");
         let e = EstimatorConfig { imu_mounting_rad: [0.0, f32::NAN, 0.0], ..Default::default() }.validate().unwrap_err();
         assert_eq!(e.key, "imu_mounting_rad");
-        let e = EstimatorConfig { attitude_gain_rad_s: -0.5, ..Default::default() }.validate().unwrap_err();
-        assert_eq!(e.key, "attitude_gain_rad_s");
+        let e = EstimatorConfig { tuning: Tuning { attitude_gain_rad_s: -0.5, ..Default::default() }, ..Default::default() }.validate().unwrap_err();
+        assert_eq!(e.key, "tuning.attitude_gain_rad_s");
     }
 }

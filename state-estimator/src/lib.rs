@@ -40,7 +40,7 @@ pub mod odometry;
 pub mod sample;
 
 pub use attitude::Attitude;
-pub use config::{ConfigError, EstimatorConfig};
+pub use config::{ConfigError, EstimatorConfig, Tuning};
 pub use odometry::TrackOdometry;
 pub use policy_core::Observation;
 pub use sample::{Calibration, Calibrator, ImuSample, SampleFault, TrackSpeeds};
@@ -62,6 +62,8 @@ pub struct Estimator {
     config: EstimatorConfig,
     attitude: Attitude,
     odometry: TrackOdometry,
+    /// Subtracted from every accelerometer reading (IMU frame), from the calibration.
+    accel_offset_imu_m_s2: Vector3<f32>,
     velocity_body_m_s: Vector3<f32>,
     position_m: Vector3<f32>,
     entry_p_m: f32,
@@ -74,6 +76,7 @@ impl Estimator {
     pub fn new(config: EstimatorConfig, calibration: Calibration, start: StartPose) -> Estimator {
         Estimator {
             attitude: Attitude::from_rest(&config, &calibration, start.yaw_rad),
+            accel_offset_imu_m_s2: calibration.accel_offset_imu_m_s2(config.gravity_m_s2),
             odometry: TrackOdometry::default(),
             velocity_body_m_s: Vector3::zeros(),
             position_m: Vector3::from(start.position_m),
@@ -94,7 +97,7 @@ impl Estimator {
         let (rate_imu, force_imu) = self.accept(sample.check(&self.config))?;
         let dt_s = self.config.imu_period_s();
         let mounting = self.config.imu_to_body();
-        let force_body = mounting * force_imu;
+        let force_body = mounting * (force_imu - self.accel_offset_imu_m_s2);
         self.attitude.update(&self.config, mounting * rate_imu, force_body, dt_s);
         let rate_body = self.attitude.rate_body_rad_s();
         // Specific force minus gravity is the body's acceleration; in a rotating frame the
@@ -102,7 +105,7 @@ impl Estimator {
         let gravity_body = self.attitude.world_to_body(Vector3::new(0.0, 0.0, self.config.gravity_m_s2));
         let accel_body = force_body - gravity_body - rate_body.cross(&self.velocity_body_m_s);
         let odometry_body = self.odometry.body_velocity_m_s(&self.config, rate_body.z);
-        let pull = dt_s / (self.config.velocity_time_constant_s + dt_s);
+        let pull = dt_s / (self.config.tuning.velocity_time_constant_s + dt_s);
         self.velocity_body_m_s += accel_body * dt_s;
         self.velocity_body_m_s += (odometry_body - self.velocity_body_m_s) * pull;
         self.position_m += self.attitude.body_to_world(self.velocity_body_m_s) * dt_s;
@@ -202,11 +205,11 @@ mod tests {
             e.update_imu(&level_rest()).unwrap();
         }
         let o = e.observation();
-        let belt_m_s = 2.0 * config.sprocket_radius_m * config.track_efficiency;
+        let belt_m_s = 2.0 * config.sprocket_radius_m * config.tuning.track_efficiency;
         assert!((o.vx_m_s - belt_m_s).abs() < 1e-3, "{o:?}");
         // The velocity settles over its time constant: the distance lags a little behind.
         let travelled = o.x_m + 0.235;
-        assert!(travelled < belt_m_s * seconds && travelled > belt_m_s * (seconds - 2.0 * config.velocity_time_constant_s), "{o:?}");
+        assert!(travelled < belt_m_s * seconds && travelled > belt_m_s * (seconds - 2.0 * config.tuning.velocity_time_constant_s), "{o:?}");
         assert!(o.y_m.abs() < 1e-5, "{o:?}");
     }
 
@@ -223,9 +226,22 @@ mod tests {
         for _ in 0..(0.1 * config.imu_rate_hz) as usize {
             e.update_imu(&braking).unwrap();
         }
-        let belt_m_s = 2.0 * config.sprocket_radius_m * config.track_efficiency;
+        let belt_m_s = 2.0 * config.sprocket_radius_m * config.tuning.track_efficiency;
         let vx = e.observation().vx_m_s;
         assert!(vx < belt_m_s - 0.05, "vx {vx} against the belts' {belt_m_s}");
+    }
+
+    #[test]
+    fn an_accelerometer_offset_along_gravity_is_calibrated_out() {
+        let config = EstimatorConfig::default();
+        // Reads 0.2 m/s^2 too much along gravity: uncorrected, the velocity would drift upward.
+        let rest = ImuSample { gyro_rad_s: [0.0; 3], accel_m_s2: [0.0, 0.0, 10.01] };
+        let mut e = Estimator::new(config, calibrated(&config, &rest), start());
+        for _ in 0..1000 {
+            e.update_imu(&rest).unwrap();
+        }
+        let o = e.observation();
+        assert!(o.vz_m_s.abs() < 1e-4 && (o.z_m - 0.14).abs() < 1e-4, "{o:?}");
     }
 
     #[test]

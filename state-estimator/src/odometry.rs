@@ -23,17 +23,18 @@ impl TrackOdometry {
     /// slip) about a centre `icr_x_m` ahead of the origin. Up: none; the tracks run along the body.
     pub fn body_velocity_m_s(&self, config: &EstimatorConfig, yaw_rate_rad_s: f32) -> Vector3<f32> {
         let belt_m_s = 0.5 * (self.latest.right_rad_s + self.latest.left_rad_s) * config.sprocket_radius_m;
-        Vector3::new(belt_m_s * config.track_efficiency, -config.icr_x_m * yaw_rate_rad_s, 0.0)
+        Vector3::new(belt_m_s * config.tuning.track_efficiency, -config.tuning.icr_x_m * yaw_rate_rad_s, 0.0)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::Tuning;
 
     #[test]
     fn belts_give_forward_speed_and_a_turn_behind_moves_sideways() {
-        let config = EstimatorConfig { track_efficiency: 0.9, icr_x_m: -0.02, ..Default::default() };
+        let config = EstimatorConfig { tuning: Tuning { track_efficiency: 0.9, icr_x_m: -0.02, ..Default::default() }, ..Default::default() };
         let mut odometry = TrackOdometry::default();
         odometry.update(TrackSpeeds { right_rad_s: 2.0, left_rad_s: 1.0 });
         let v = odometry.body_velocity_m_s(&config, 0.5);

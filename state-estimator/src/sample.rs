@@ -71,6 +71,16 @@ pub struct Calibration {
     pub gravity_imu_m_s2: [f32; 3],
 }
 
+impl Calibration {
+    /// The accelerometer's offset along gravity: at rest it must read exactly `gravity_m_s2`, so
+    /// the difference is bias (an offset across gravity looks like tilt and cannot be told apart).
+    pub fn accel_offset_imu_m_s2(&self, gravity_m_s2: f32) -> Vector3<f32> {
+        let mean = Vector3::from(self.gravity_imu_m_s2);
+        let norm = mean.norm();
+        if norm > 0.0 { mean * ((norm - gravity_m_s2) / norm) } else { Vector3::zeros() }
+    }
+}
+
 /// Sums at-rest samples into a [`Calibration`].
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Calibrator {

@@ -185,6 +185,94 @@ impl Default for PhysicsParams {
     }
 }
 
+/// What the controller observes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ObservationSource {
+    /// The simulator's state (with `[randomize]`'s observation noise and bias, if any).
+    #[default]
+    True,
+    /// The robot's view: the sensor models of `[sensors]` feed the state estimator.
+    Estimated,
+}
+
+impl ObservationSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            ObservationSource::True => "true",
+            ObservationSource::Estimated => "estimated",
+        }
+    }
+}
+
+/// The robot's sensors, as `sim::sensors` models them. Defaults: an ICM-42688-P (TDK
+/// InvenSense datasheet DS-000347) at 250 Hz, ±500 dps and ±16 g (a bump off the stone stays inside
+/// them), and drives reporting their
+/// sprocket speed at 50 Hz from an 8192-count encoder (ODrive's CUI AMT102 setting).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorParams {
+    pub observation: ObservationSource,
+    /// IMU output data rate; must divide the physics rate.
+    pub imu_rate_hz: f32,
+    /// Datasheet: 2.8 mdps/sqrt(Hz).
+    pub gyro_noise_density_rad_s_sqrt_hz: f32,
+    /// Per axis, drawn per episode in [-b, b]; removed by the at-rest calibration up to its noise.
+    /// Datasheet: zero-rate output initial tolerance ±0.5 dps.
+    pub gyro_bias_rad_s: f32,
+    /// Random walk of the gyro bias during an episode (not on the datasheet: a MEMS gyro's
+    /// in-run stability, a few dps per hour).
+    pub gyro_bias_walk_rad_s_sqrt_s: f32,
+    pub gyro_full_scale_rad_s: f32,
+    /// Datasheet: 70 ug/sqrt(Hz).
+    pub accel_noise_density_m_s2_sqrt_hz: f32,
+    /// Per axis, drawn per episode in [-b, b]; indistinguishable from tilt at rest, so it stays.
+    /// Datasheet: zero-g offset initial tolerance ±20 mg.
+    pub accel_bias_m_s2: f32,
+    pub accel_full_scale_m_s2: f32,
+    /// IMU axes off the body's by up to this about each axis, after the mounting calibration.
+    pub imu_misalignment_rad: f32,
+    /// Chance that one IMU sample is lost (a NaN reading: a broken transfer).
+    pub imu_fault_probability: f32,
+    /// At-rest samples averaged for the gyro bias and gravity before the start.
+    pub calibration_s: f32,
+    /// Sprocket speed reports per second; must divide the physics rate.
+    pub odometry_rate_hz: f32,
+    /// Encoder counts per sprocket revolution: a report is counted steps over its period.
+    pub encoder_counts_per_rev: f32,
+    pub odometry_noise_rad_s: f32,
+    /// Time from the encoder's reading to the estimator (CAN and the drive's loop).
+    pub odometry_latency_s: f32,
+    /// How far off the operator's p is, drawn per episode in [-e, e].
+    pub entry_p_error_m: f32,
+}
+
+impl Default for SensorParams {
+    fn default() -> Self {
+        let deg = std::f32::consts::PI / 180.0;
+        let g = 9.80665;
+        Self {
+            observation: ObservationSource::True,
+            imu_rate_hz: 250.0,
+            gyro_noise_density_rad_s_sqrt_hz: 2.8e-3 * deg,
+            gyro_bias_rad_s: 0.5 * deg,
+            gyro_bias_walk_rad_s_sqrt_s: 1e-4,
+            gyro_full_scale_rad_s: 500.0 * deg,
+            accel_noise_density_m_s2_sqrt_hz: 70e-6 * g,
+            accel_bias_m_s2: 0.020 * g,
+            accel_full_scale_m_s2: 16.0 * g,
+            imu_misalignment_rad: 0.5 * deg,
+            imu_fault_probability: 0.0,
+            calibration_s: 1.0,
+            odometry_rate_hz: 50.0,
+            encoder_counts_per_rev: 8192.0,
+            odometry_noise_rad_s: 0.005,
+            odometry_latency_s: 0.008,
+            entry_p_error_m: 0.005,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Scenario {
@@ -194,6 +282,9 @@ pub struct Scenario {
     pub task: TaskParams,
     pub reward: RewardParams,
     pub physics: PhysicsParams,
+    pub sensors: SensorParams,
+    /// How the state estimator weighs the sensors (`sensors.observation = "estimated"`).
+    pub estimator: state_estimator::Tuning,
     /// Per-episode draws around the values above; `None`: every episode is this exact world.
     pub randomize: Option<Randomization>,
 }
@@ -208,7 +299,13 @@ pub enum ScenarioError {
     OutOfRange { name: &'static str, value: f32, rule: &'static str },
     #[error(transparent)]
     Randomize(#[from] RandomizeError),
+    #[error("scenario value {0}")]
+    Estimator(String),
 }
+
+/// Sprocket speed reports beyond this are refused by the estimator: ten times the drives' limit
+/// of any scenario here, so only a broken report reaches it.
+const SPROCKET_FEEDBACK_FULL_SCALE_RAD_S: f32 = 50.0;
 
 impl Scenario {
     /// Reads and validates a TOML scenario.
@@ -346,7 +443,59 @@ impl Scenario {
         let substeps = t.control_step_s * self.physics.rate_hz;
         check("physics.rate_hz", self.physics.rate_hz, (substeps - substeps.round()).abs() < 1e-3 && substeps >= 1.0, "must be a whole multiple of 1 / task.control_step_s")?;
         check("physics.solver_iterations", self.physics.solver_iterations as f32, self.physics.solver_iterations > 0, "must be > 0")?;
-        Ok(())
+        self.validate_sensors()
+    }
+
+    fn validate_sensors(&self) -> Result<(), ScenarioError> {
+        let n = &self.sensors;
+        let positive = [
+            ("sensors.imu_rate_hz", n.imu_rate_hz),
+            ("sensors.gyro_full_scale_rad_s", n.gyro_full_scale_rad_s),
+            ("sensors.accel_full_scale_m_s2", n.accel_full_scale_m_s2),
+            ("sensors.odometry_rate_hz", n.odometry_rate_hz),
+            ("sensors.encoder_counts_per_rev", n.encoder_counts_per_rev),
+        ];
+        for (name, value) in positive {
+            check(name, value, value.is_finite() && value > 0.0, "must be a finite number > 0")?;
+        }
+        let non_negative = [
+            ("sensors.gyro_noise_density_rad_s_sqrt_hz", n.gyro_noise_density_rad_s_sqrt_hz),
+            ("sensors.gyro_bias_rad_s", n.gyro_bias_rad_s),
+            ("sensors.gyro_bias_walk_rad_s_sqrt_s", n.gyro_bias_walk_rad_s_sqrt_s),
+            ("sensors.accel_noise_density_m_s2_sqrt_hz", n.accel_noise_density_m_s2_sqrt_hz),
+            ("sensors.accel_bias_m_s2", n.accel_bias_m_s2),
+            ("sensors.imu_misalignment_rad", n.imu_misalignment_rad),
+            ("sensors.calibration_s", n.calibration_s),
+            ("sensors.odometry_noise_rad_s", n.odometry_noise_rad_s),
+            ("sensors.odometry_latency_s", n.odometry_latency_s),
+            ("sensors.entry_p_error_m", n.entry_p_error_m),
+        ];
+        for (name, value) in non_negative {
+            check(name, value, value.is_finite() && value >= 0.0, "must be a finite number >= 0")?;
+        }
+        check("sensors.imu_fault_probability", n.imu_fault_probability, (0.0..=1.0).contains(&n.imu_fault_probability), "must lie in [0, 1]")?;
+        let rate = self.physics.rate_hz;
+        for (name, value) in [("sensors.imu_rate_hz", n.imu_rate_hz), ("sensors.odometry_rate_hz", n.odometry_rate_hz)] {
+            let steps = rate / value;
+            check(name, value, (steps - steps.round()).abs() < 1e-3 && steps >= 1.0, "must divide physics.rate_hz into whole physics steps")?;
+        }
+        self.estimator_config().validate().map_err(|e| ScenarioError::Estimator(e.to_string()))
+    }
+
+    /// What the robot's estimator is told: the nominal robot and sensors of this scenario (never
+    /// an episode's draw: the robot does not know how it differs from its model) and the tuning.
+    pub fn estimator_config(&self) -> state_estimator::EstimatorConfig {
+        let n = &self.sensors;
+        state_estimator::EstimatorConfig {
+            imu_rate_hz: n.imu_rate_hz,
+            sprocket_radius_m: self.robot.sprocket_radius_m,
+            gyro_full_scale_rad_s: n.gyro_full_scale_rad_s,
+            accel_full_scale_m_s2: n.accel_full_scale_m_s2,
+            sprocket_full_scale_rad_s: SPROCKET_FEEDBACK_FULL_SCALE_RAD_S,
+            imu_mounting_rad: [0.0; 3],
+            gravity_m_s2: self.physics.gravity_m_s2,
+            tuning: self.estimator,
+        }
     }
 
     /// Physics steps per control step.
@@ -428,6 +577,29 @@ mod tests {
         assert!(e.contains("randomize.robot.motor_time_constant_s"), "{e}");
         let e = refusal("[randomize.observation_bias]\nspeed = 0.1");
         assert!(e.contains("randomize.observation_bias.speed"), "{e}");
+    }
+
+    #[test]
+    fn bad_sensor_settings_name_the_key() {
+        let refusal = |text: &str| toml::from_str::<Scenario>(text).unwrap().validate().unwrap_err().to_string();
+        let e = refusal("[sensors]\ngyro_noise_density_rad_s_sqrt_hz = -1e-5");
+        assert!(e.contains("sensors.gyro_noise_density_rad_s_sqrt_hz") && e.contains(">= 0"), "{e}");
+        let e = refusal("[sensors]\nimu_rate_hz = 200.0");
+        assert!(e.contains("sensors.imu_rate_hz") && e.contains("physics.rate_hz"), "200 Hz does not divide 250 Hz: {e}");
+        let e = refusal("[sensors]\nodometry_rate_hz = 500.0");
+        assert!(e.contains("sensors.odometry_rate_hz"), "faster than the physics: {e}");
+        let e = refusal("[sensors]\nimu_fault_probability = 1.5");
+        assert!(e.contains("sensors.imu_fault_probability"), "{e}");
+        let e = refusal("[estimator]\nvelocity_time_constant_s = 0.0");
+        assert!(e.contains("tuning.velocity_time_constant_s"), "{e}");
+        let e = refusal("[randomize.sensors]\naccel_bias_m_s2 = [-0.1, 0.2]");
+        assert!(e.contains("randomize.sensors.accel_bias_m_s2"), "{e}");
+        let unknown = toml::from_str::<Scenario>("[sensors]\ngyro_noise = 0.1").unwrap_err().to_string();
+        assert!(unknown.contains("gyro_noise"), "{unknown}");
+        let unknown = toml::from_str::<Scenario>("[sensors]\nobservation = \"perfect\"").unwrap_err().to_string();
+        assert!(unknown.contains("perfect"), "{unknown}");
+        let estimated: Scenario = toml::from_str("[sensors]\nobservation = \"estimated\"").unwrap();
+        assert_eq!(estimated.sensors.observation, ObservationSource::Estimated);
     }
 
     #[test]

@@ -5,6 +5,7 @@
 pub mod belt;
 pub mod geometry;
 pub mod motor;
+pub mod sensors;
 pub mod sphere;
 pub mod world;
 
