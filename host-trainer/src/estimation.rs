@@ -14,7 +14,7 @@ use crate::cli::{CommandError, ControllerArgs, write_json};
 use crate::controller::{ControllerFactory, play_episode};
 use crate::env::{Env, Segment, Start};
 use crate::episodes::episode_seed;
-use crate::scenario::{ObservationSource, Scenario};
+use crate::scenario::{ObservationSource, Scenario, SensorParams};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct EstimationArgs {
@@ -88,21 +88,12 @@ pub fn estimated_episode(env: &mut Env, factory: &ControllerFactory<'_>, segment
 
 pub fn run(args: &EstimationArgs) -> Result<(), CommandError> {
     let factory = args.controller.factory()?;
-    let world = |scenario: Scenario| -> Result<WorldErrors, CommandError> {
-        measure(&Scenario { sensors: crate::scenario::SensorParams { observation: ObservationSource::Estimated, ..scenario.sensors }, ..scenario }, args, &factory)
-    };
-    let report = EstimationReport {
-        controller: args.controller.name(),
-        episodes_per_segment: args.episodes_per_segment,
-        seed: args.seed,
-        nominal: world(Scenario::default())?,
-        randomized: world(Scenario::randomized())?,
-    };
+    let report = measure(&args.controller.name(), &factory, args.episodes_per_segment, args.seed)?;
     if let Some(path) = &args.json {
         write_json(path, &report)?;
     }
     if let Some(path) = &args.plot {
-        let mut env = Env::new(Scenario { sensors: crate::scenario::SensorParams { observation: ObservationSource::Estimated, ..Default::default() }, ..Default::default() })?;
+        let mut env = Env::new(estimated(Scenario::default()))?;
         let (samples, _) = estimated_episode(&mut env, &factory, Segment::D3, episode_seed(args.seed, Segment::D3, 0));
         plot(path, &samples, &format!("{}: estimate (solid) against truth (dashed), nominal D3", report.controller))
             .map_err(|e| crate::cli::WriteError { path: path.clone(), source: std::io::Error::other(e.to_string()) })?;
@@ -111,14 +102,30 @@ pub fn run(args: &EstimationArgs) -> Result<(), CommandError> {
     Ok(())
 }
 
-fn measure(scenario: &Scenario, args: &EstimationArgs, factory: &ControllerFactory<'_>) -> Result<WorldErrors, CommandError> {
+/// `scenario` observed through the robot's sensors and estimator.
+pub fn estimated(scenario: Scenario) -> Scenario {
+    Scenario { sensors: SensorParams { observation: ObservationSource::Estimated, ..scenario.sensors }, ..scenario }
+}
+
+/// The estimate's error under `controller`'s episodes, on the nominal and the randomised worlds.
+pub fn measure(controller: &str, factory: &ControllerFactory<'_>, episodes_per_segment: u32, seed: u64) -> Result<EstimationReport, CommandError> {
+    Ok(EstimationReport {
+        controller: controller.to_string(),
+        episodes_per_segment,
+        seed,
+        nominal: measure_world(&estimated(Scenario::default()), episodes_per_segment, seed, factory)?,
+        randomized: measure_world(&estimated(Scenario::randomized()), episodes_per_segment, seed, factory)?,
+    })
+}
+
+fn measure_world(scenario: &Scenario, episodes_per_segment: u32, seed: u64, factory: &ControllerFactory<'_>) -> Result<WorldErrors, CommandError> {
     Env::new(scenario.clone())?;
-    let jobs: Vec<(Segment, u32)> = Segment::ALL.iter().flat_map(|&s| (0..args.episodes_per_segment).map(move |e| (s, e))).collect();
+    let jobs: Vec<(Segment, u32)> = Segment::ALL.iter().flat_map(|&s| (0..episodes_per_segment).map(move |e| (s, e))).collect();
     let episodes: Vec<(Vec<Sample>, [u32; 2])> = jobs
         .par_iter()
         .map_init(
             || Env::new(scenario.clone()).expect("the scenario was accepted just above"),
-            |env, &(segment, episode)| estimated_episode(env, factory, segment, episode_seed(args.seed, segment, episode)),
+            |env, &(segment, episode)| estimated_episode(env, factory, segment, episode_seed(seed, segment, episode)),
         )
         .collect();
     let all: Vec<Sample> = episodes.iter().flat_map(|(s, _)| s.iter().copied()).collect();
