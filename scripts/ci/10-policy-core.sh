@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
-# policy-core: unit and property tests (and the report writer's), no_std cross builds for both Cortex-M cores, a short fuzz run.
+# policy-core and state-estimator: unit and property tests (and the report writer's), no_std cross builds for both Cortex-M cores, a short fuzz run.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo test --release -p policy-core --features std
+cargo test --release -p state-estimator
 # The one writer of target/reports/*.json, which every later part uses.
 cargo test --release -p reports
 # The plain no_std build (no alloc) must compile for both cores: no std can creep in.
 for target in thumbv7em-none-eabihf thumbv6m-none-eabi; do
     CARGO_TARGET_DIR=target/thumb scripts/cross-cargo "$target" build --release -p policy-core
+    CARGO_TARGET_DIR=target/thumb scripts/cross-cargo "$target" build --release -p state-estimator
 done
 scripts/need cargo cargo-fuzz
 # cargo-fuzz needs nightly flags (sanitizers); the stable toolchain accepts them with RUSTC_BOOTSTRAP.

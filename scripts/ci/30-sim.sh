@@ -13,6 +13,7 @@ scripts/need pip numpy mujoco
 cargo test --release -p host-trainer --lib -- --skip dqn::
 cargo test --release -p host-trainer --test sim_fidelity -- --test-threads 2
 cargo test --release -p host-trainer --test bench_peer
+cargo test --release -p host-trainer --test estimation
 
 out=target/reports/sim-smoke
 mkdir -p "$out"
