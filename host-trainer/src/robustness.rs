@@ -14,7 +14,7 @@ use crate::controller::ControllerFactory;
 use crate::cli::{ControllerArgs, RandomizedScenarioArg, write_json};
 use crate::episodes::{EvalReport, run_episodes};
 use crate::randomize::Randomization;
-use crate::scenario::Scenario;
+use crate::scenario::{ObservationSource, Scenario};
 
 /// One fixed world at an edge of the ranges.
 #[derive(Debug, Clone)]
@@ -24,12 +24,16 @@ pub struct Extreme {
     pub scenario: Scenario,
 }
 
-/// The single-parameter extremes of `scenario`'s `[randomize]` section (none without one).
+/// The single-parameter extremes of `scenario`'s `[randomize]` section (none without one) that
+/// change what its controller observes: the sensor ranges only on the estimated observation,
+/// the observation noise only on the true state.
 pub fn single_extremes(scenario: &Scenario) -> Vec<Extreme> {
     let Some(randomize) = &scenario.randomize else { return Vec::new() };
+    let estimated = scenario.sensors.observation == ObservationSource::Estimated;
     let nominal = scenario.nominal();
     let mut extremes: Vec<Extreme> = randomize
         .ranges()
+        .filter(|(key, _)| estimated || !key.starts_with("sensors."))
         .flat_map(|(key, range)| range.map(|value| (key.clone(), value)))
         .map(|(key, value)| Extreme {
             name: format!("{key} = {value}"),
@@ -41,7 +45,7 @@ pub fn single_extremes(scenario: &Scenario) -> Vec<Extreme> {
         let latency = Randomization { command_latency_steps: [max_latency; 2], ..Randomization::default() };
         extremes.push(Extreme { name: format!("command_latency_steps = {max_latency}"), scenario: Scenario { randomize: Some(latency), ..nominal.clone() } });
     }
-    if !randomize.observation_noise_std.is_empty() {
+    if !estimated && !randomize.observation_noise_std.is_empty() {
         let noise = Randomization { observation_noise_std: randomize.observation_noise_std.clone(), ..Randomization::default() };
         extremes.push(Extreme { name: "observation noise (no bias)".into(), scenario: Scenario { randomize: Some(noise), ..nominal } });
     }
@@ -171,7 +175,12 @@ mod tests {
         let scenario = Scenario::randomized();
         let extremes = single_extremes(&scenario);
         let ranges = scenario.randomize.as_ref().unwrap().ranges().count();
-        assert_eq!(extremes.len(), 2 * ranges + 2, "two edges per range, the latency and the noise");
+        let sensor_ranges = scenario.randomize.as_ref().unwrap().sensors.len();
+        assert!(sensor_ranges > 0);
+        assert_eq!(extremes.len(), 2 * (ranges - sensor_ranges) + 2, "two edges per range but the sensors', the latency and the noise");
+        let estimated = single_extremes(&crate::estimation::estimated(scenario.clone()));
+        assert_eq!(estimated.len(), 2 * ranges + 1, "on the estimate: every range's edges and the latency, no state noise");
+        assert!(estimated.iter().any(|e| e.name == "sensors.accel_bias_m_s2 = 0.39"));
         let radius = extremes.iter().find(|e| e.name == "sphere.radius_m = 0.04").expect("the largest sphere");
         assert_eq!(radius.scenario.sphere.radius_m, 0.04);
         assert_eq!(radius.scenario.robot, scenario.robot, "nothing else changes");
