@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::math::Vector;
 use serde::{Deserialize, Serialize};
 
-use crate::randomize::{Draw, RandomizeError, standard_normal};
+use crate::randomize::{Draw, RandomizeError, narrow_values, standard_normal};
 use crate::robot_view::RobotView;
 use crate::scenario::{ObservationSource, Scenario, ScenarioError};
 use crate::sim::world::SimError;
@@ -342,7 +342,8 @@ impl Env {
         self.queued_commands = std::iter::repeat_n(TrackCommand::STOP, draw.as_ref().map_or(0, |d| d.command_latency_steps as usize)).collect();
         self.draw = draw;
         self.noise_rng = ChaCha8Rng::seed_from_u64(rng.random());
-        let sensor_rng = ChaCha8Rng::seed_from_u64(rng.random());
+        let mut sensor_rng = ChaCha8Rng::seed_from_u64(rng.random());
+        self.draw_sensors(&mut sensor_rng);
         self.steps = 0;
         self.end = None;
         self.footprint = footprint_of(&self.episode_scenario, &self.world);
@@ -350,6 +351,16 @@ impl Env {
             .then(|| RobotView::start(&self.scenario, &self.episode_scenario, sensor_rng, &self.world.robot_state(), self.entry_p_m));
         self.observed = self.observe();
         self.observed
+    }
+
+    /// This episode's sensor values, from the sensors' own generator (adding sensor ranges leaves
+    /// the worlds as they were), into the draw and the episode's scenario.
+    fn draw_sensors(&mut self, rng: &mut ChaCha8Rng) {
+        let (Some(randomize), Some(draw)) = (&self.scenario.randomize, &mut self.draw) else { return };
+        let mut values = randomize.draw_sensors(rng);
+        narrow_values(&mut values, self.randomization_width, |key| self.scenario.value(key));
+        self.episode_scenario = self.episode_scenario.with_values(values.iter().map(|(k, &v)| (k.as_str(), v))).expect("randomised keys were checked by Scenario::validate");
+        draw.values.extend(values);
     }
 
     /// This episode's scenario, draw and world; the nominal world without randomisation.
@@ -608,8 +619,25 @@ mod tests {
         assert!(nominal.draw().is_none());
     }
 
-    fn estimated(scenario: Scenario) -> Scenario {
-        Scenario { sensors: crate::scenario::SensorParams { observation: ObservationSource::Estimated, ..scenario.sensors }, ..scenario }
+    use crate::estimation::estimated;
+
+    #[test]
+    fn sensor_ranges_leave_the_worlds_and_the_true_state_episodes_as_they_were() {
+        let with_sensors = randomized();
+        let mut without = randomized();
+        without.randomize.as_mut().unwrap().sensors.clear();
+        let (mut a, mut b) = (Env::new(with_sensors).unwrap(), Env::new(without).unwrap());
+        for seed in 0..5 {
+            assert_eq!(a.reset(seed, Start::Segment(Segment::D2)), b.reset(seed, Start::Segment(Segment::D2)));
+            let (da, db) = (a.draw().unwrap().clone(), b.draw().unwrap());
+            assert!(da.values.keys().any(|k| k.starts_with("sensors.")), "the sensors are drawn");
+            assert!(da.values.iter().filter(|(k, _)| !k.starts_with("sensors.")).eq(db.values.iter()), "seed {seed}: the same world");
+            assert_eq!((da.observation_bias, da.command_latency_steps), (db.observation_bias, db.command_latency_steps));
+            for k in 0..5 {
+                let action = Action::from_index(k).unwrap();
+                assert_eq!(a.step(action).observation, b.step(action).observation, "seed {seed}: the same noisy true state");
+            }
+        }
     }
 
     #[test]

@@ -23,8 +23,8 @@ use serde::{Deserialize, Serialize};
 /// Scenario sections whose numeric keys may be randomised, in draw order.
 pub const SECTIONS: [&str; 6] = ["robot", "sphere", "ground", "task", "physics", "sensors"];
 
-/// The sensor section is drawn last, after the biases and the latency, so adding sensor ranges
-/// to a scenario leaves every world it drew before as it was.
+/// The sensor section's keys are drawn apart ([`Randomization::draw_sensors`]), from the
+/// sensors' own generator, so adding sensor ranges leaves every world drawn before as it was.
 const SENSOR_SECTION: &str = "sensors.";
 
 /// Longest command latency accepted, in control steps (1 s at the paper's 0.1 s step).
@@ -71,10 +71,7 @@ impl Draw {
         if width >= 1.0 {
             return self;
         }
-        for (key, value) in self.values.iter_mut() {
-            let centre = nominal(key);
-            *value = centre + width * (*value - centre);
-        }
+        narrow_values(&mut self.values, width, nominal);
         for bias in &mut self.observation_bias {
             *bias *= width;
         }
@@ -133,20 +130,22 @@ impl Randomization {
     }
 
     /// One episode's world. Draws every range but the sensors' in [`Randomization::ranges`]
-    /// order, then the biases in field order, then the latency, then the sensor ranges, so a
-    /// seed always gives the same world.
+    /// order, then the biases in field order, then the latency, so a seed always gives the same
+    /// world.
     pub fn draw(&self, rng: &mut impl Rng) -> Draw {
-        let (sensors, world): (Vec<_>, Vec<_>) = self.ranges().partition(|(key, _)| key.starts_with(SENSOR_SECTION));
-        let mut values: BTreeMap<String, f32> = world.into_iter().map(|(key, [min, max])| (key, uniform(rng, min, max))).collect();
+        let values = self.ranges().filter(|(key, _)| !key.starts_with(SENSOR_SECTION)).map(|(key, [min, max])| (key, uniform(rng, min, max))).collect();
         let mut observation_bias = [0.0; OBS_LEN];
         for (i, bias) in observation_bias.iter_mut().enumerate() {
             let b = self.observation_bias.get(FIELD_NAMES[i]).copied().unwrap_or(0.0);
             *bias = uniform(rng, -b, b);
         }
         let [lo, hi] = self.command_latency_steps;
-        let command_latency_steps = rng.random_range(lo..=hi);
-        values.extend(sensors.into_iter().map(|(key, [min, max])| (key, uniform(rng, min, max))));
-        Draw { values, observation_bias, command_latency_steps, rejected: false }
+        Draw { values, observation_bias, command_latency_steps: rng.random_range(lo..=hi), rejected: false }
+    }
+
+    /// One episode's sensor values (`sensors.key` -> value), in [`Randomization::ranges`] order.
+    pub fn draw_sensors(&self, rng: &mut impl Rng) -> BTreeMap<String, f32> {
+        self.ranges().filter(|(key, _)| key.starts_with(SENSOR_SECTION)).map(|(key, [min, max])| (key, uniform(rng, min, max))).collect()
     }
 
     /// These ranges with a training margin: each range grows by `margin` times its width, half
@@ -181,6 +180,14 @@ impl Randomization {
     /// Per-field noise standard deviations, in `FIELD_NAMES` order.
     pub fn noise_std(&self) -> [f32; OBS_LEN] {
         std::array::from_fn(|i| self.observation_noise_std.get(FIELD_NAMES[i]).copied().unwrap_or(0.0))
+    }
+}
+
+/// Each value pulled toward its nominal one: `width` 0 is the nominal value, 1 the value as it is.
+pub fn narrow_values(values: &mut BTreeMap<String, f32>, width: f32, nominal: impl Fn(&str) -> f32) {
+    for (key, value) in values.iter_mut() {
+        let centre = nominal(key);
+        *value = centre + width * (*value - centre);
     }
 }
 

@@ -2,9 +2,13 @@
 
 use policy_core::nalgebra::UnitQuaternion;
 
+/// Sprocket speed reports beyond this are refused: far past any crawler drive's limit, so only a
+/// broken report reaches it.
+pub const SPROCKET_FULL_SCALE_RAD_S: f32 = 50.0;
+
 /// The estimator's parameters: what it knows of the robot and its sensors ([`EstimatorConfig`]'s
 /// own fields, facts of the hardware) and how it weighs them ([`Tuning`]). The defaults are the
-/// shipped robot model (0.04 m sprockets) with an ICM-42688-P at 250 Hz, ±250 dps and ±4 g.
+/// shipped robot model (0.04 m sprockets) with an ICM-42688-P at 250 Hz, ±500 dps and ±16 g.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EstimatorConfig {
     /// IMU samples per second; each [`crate::Estimator::update_imu`] advances 1 / this.
@@ -61,9 +65,9 @@ impl Default for EstimatorConfig {
         Self {
             imu_rate_hz: 250.0,
             sprocket_radius_m: 0.04,
-            gyro_full_scale_rad_s: 250.0 * core::f32::consts::PI / 180.0,
-            accel_full_scale_m_s2: 4.0 * 9.80665,
-            sprocket_full_scale_rad_s: 50.0,
+            gyro_full_scale_rad_s: 500.0 * core::f32::consts::PI / 180.0,
+            accel_full_scale_m_s2: 16.0 * 9.80665,
+            sprocket_full_scale_rad_s: SPROCKET_FULL_SCALE_RAD_S,
             imu_mounting_rad: [0.0; 3],
             gravity_m_s2: 9.81,
             tuning: Tuning::default(),

@@ -40,7 +40,7 @@ pub mod odometry;
 pub mod sample;
 
 pub use attitude::Attitude;
-pub use config::{ConfigError, EstimatorConfig, Tuning};
+pub use config::{ConfigError, EstimatorConfig, SPROCKET_FULL_SCALE_RAD_S, Tuning};
 pub use odometry::TrackOdometry;
 pub use policy_core::Observation;
 pub use sample::{Calibration, Calibrator, ImuSample, SampleFault, TrackSpeeds};

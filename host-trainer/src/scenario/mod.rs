@@ -303,10 +303,6 @@ pub enum ScenarioError {
     Estimator(String),
 }
 
-/// Sprocket speed reports beyond this are refused by the estimator: ten times the drives' limit
-/// of any scenario here, so only a broken report reaches it.
-const SPROCKET_FEEDBACK_FULL_SCALE_RAD_S: f32 = 50.0;
-
 impl Scenario {
     /// Reads and validates a TOML scenario.
     pub fn from_file(path: &Path) -> Result<Scenario, ScenarioError> {
@@ -491,7 +487,7 @@ impl Scenario {
             sprocket_radius_m: self.robot.sprocket_radius_m,
             gyro_full_scale_rad_s: n.gyro_full_scale_rad_s,
             accel_full_scale_m_s2: n.accel_full_scale_m_s2,
-            sprocket_full_scale_rad_s: SPROCKET_FEEDBACK_FULL_SCALE_RAD_S,
+            sprocket_full_scale_rad_s: state_estimator::SPROCKET_FULL_SCALE_RAD_S,
             imu_mounting_rad: [0.0; 3],
             gravity_m_s2: self.physics.gravity_m_s2,
             tuning: self.estimator,

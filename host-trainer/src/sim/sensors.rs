@@ -28,6 +28,7 @@ pub struct Sensors {
     gravity_m_s2: f32,
     imu_every_steps: u32,
     odometry_every_steps: u32,
+    odometry_latency_steps: u32,
     steps: u32,
     gyro_bias_rad_s: Vector,
     accel_bias_m_s2: Vector,
@@ -58,6 +59,7 @@ impl Sensors {
             gravity_m_s2,
             imu_every_steps: (physics_rate_hz / params.imu_rate_hz).round() as u32,
             odometry_every_steps: (physics_rate_hz / params.odometry_rate_hz).round() as u32,
+            odometry_latency_steps: (params.odometry_latency_s * physics_rate_hz).round() as u32,
             steps: 0,
             gyro_bias_rad_s,
             accel_bias_m_s2,
@@ -81,9 +83,8 @@ impl Sensors {
         self.last_linvel_m_s = state.linvel_m_s;
         let imu = self.steps.is_multiple_of(self.imu_every_steps).then(|| self.imu_sample(state, accel_world));
         if self.steps.is_multiple_of(self.odometry_every_steps) {
-            let latency_steps = (self.params.odometry_latency_s / self.physics_dt_s).round() as u32;
             let report = TrackSpeeds { right_rad_s: self.encoder(drive.right_rad_s), left_rad_s: self.encoder(drive.left_rad_s) };
-            self.odometry_in_flight.push_back((self.steps + latency_steps, report));
+            self.odometry_in_flight.push_back((self.steps + self.odometry_latency_steps, report));
         }
         let mut tracks = None;
         while self.odometry_in_flight.front().is_some_and(|(due, _)| *due <= self.steps) {
