@@ -95,7 +95,8 @@ pub fn run(args: &EstimationArgs) -> Result<(), CommandError> {
     if let Some(path) = &args.plot {
         let mut env = Env::new(estimated(Scenario::default()))?;
         let (samples, _) = estimated_episode(&mut env, &factory, Segment::D3, episode_seed(args.seed, Segment::D3, 0));
-        plot(path, &samples, &format!("{}: estimate (solid) against truth (dashed), nominal D3", report.controller))
+        let title = format!("{}: estimate (solid) against truth (dashed), nominal D3", report.controller);
+        plot(path, &samples, env.scenario().task.control_step_s, &title)
             .map_err(|e| crate::cli::WriteError { path: path.clone(), source: std::io::Error::other(e.to_string()) })?;
     }
     print!("{}", report.table());
@@ -198,12 +199,11 @@ impl EstimationReport {
 }
 
 /// Twelve panels (p is constant), estimate solid and truth dashed, against time.
-fn plot(path: &Path, samples: &[Sample], title: &str) -> Result<(), Box<dyn std::error::Error>> {
+fn plot(path: &Path, samples: &[Sample], dt_s: f32, title: &str) -> Result<(), Box<dyn std::error::Error>> {
     crate::picture::register_font()?;
     let root = BitMapBackend::new(path, (1500, 1000)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
-    let dt_s = 0.1;
     for (i, area) in root.split_evenly((3, 4)).iter().enumerate() {
         let series = |pick: fn(&Sample) -> Observation| samples.iter().enumerate().map(move |(k, s)| (k as f32 * dt_s, pick(s).to_array()[i])).collect::<Vec<_>>();
         let (estimate, truth) = (series(|s| s.estimate), series(|s| s.truth));

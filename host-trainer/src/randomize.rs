@@ -185,6 +185,9 @@ impl Randomization {
 
 /// Each value pulled toward its nominal one: `width` 0 is the nominal value, 1 the value as it is.
 pub fn narrow_values(values: &mut BTreeMap<String, f32>, width: f32, nominal: impl Fn(&str) -> f32) {
+    if width >= 1.0 {
+        return;
+    }
     for (key, value) in values.iter_mut() {
         let centre = nominal(key);
         *value = centre + width * (*value - centre);

@@ -87,10 +87,6 @@ impl Estimator {
         }
     }
 
-    pub fn config(&self) -> &EstimatorConfig {
-        &self.config
-    }
-
     /// One IMU sample, taken `1 / config.imu_rate_hz` after the last: attitude, velocity and
     /// position move on. A refused sample changes nothing but the fault count.
     pub fn update_imu(&mut self, sample: &ImuSample) -> Result<(), SampleFault> {
