@@ -255,7 +255,10 @@ pub struct Env {
     /// What the controller sees: the true state plus this episode's bias and noise, or the
     /// estimate from the robot's sensors.
     observed: Observation,
-    /// The sensors and estimator, with `sensors.observation = "estimated"`.
+    /// What episodes from the next reset on observe: the scenario's `sensors.observation` until
+    /// [`Env::set_observation`] says otherwise.
+    observation: ObservationSource,
+    /// The sensors and estimator, when this episode observes the estimate.
     robot_view: Option<RobotView>,
     world: SimWorld,
     entry_p_m: f32,
@@ -280,6 +283,7 @@ impl Env {
         let world = SimWorld::new(&nominal, SpherePlacement::Resting { entry_p_m: 0.0 })?;
         let footprint = footprint_of(&nominal, &world);
         let noise_std = scenario.randomize.as_ref().map_or([0.0; OBS_LEN], |r| r.noise_std());
+        let observation = scenario.sensors.observation;
         let mut env = Env {
             scenario,
             episode_scenario: nominal,
@@ -289,6 +293,7 @@ impl Env {
             noise_rng: ChaCha8Rng::seed_from_u64(0),
             queued_commands: VecDeque::new(),
             observed: Observation::default(),
+            observation,
             robot_view: None,
             world,
             entry_p_m: 0.0,
@@ -313,6 +318,12 @@ impl Env {
     /// The current episode's drawn values (`None` without randomisation).
     pub fn draw(&self) -> Option<&Draw> {
         self.draw.as_ref()
+    }
+
+    /// From the next reset on, episodes observe `source` (a training mix of true-state and
+    /// estimated episodes).
+    pub fn set_observation(&mut self, source: ObservationSource) {
+        self.observation = source;
     }
 
     /// From the next reset on, draws use `width` (0..=1) of each range around the nominal value.
@@ -347,7 +358,7 @@ impl Env {
         self.steps = 0;
         self.end = None;
         self.footprint = footprint_of(&self.episode_scenario, &self.world);
-        self.robot_view = (self.scenario.sensors.observation == ObservationSource::Estimated)
+        self.robot_view = (self.observation == ObservationSource::Estimated)
             .then(|| RobotView::start(&self.scenario, &self.episode_scenario, sensor_rng, &self.world.robot_state(), self.entry_p_m));
         self.observed = self.observe();
         self.observed
@@ -655,6 +666,20 @@ mod tests {
         assert!((o.pitch_rad - t.pitch_rad).abs() < 0.06 && (o.roll_rad - t.roll_rad).abs() < 0.06, "{o:?} against {t:?}");
         assert!((o.yaw_rate_rad_s - t.yaw_rate_rad_s).abs() < 0.05 && (o.x_m - t.x_m).abs() < 0.15, "{o:?} against {t:?}");
         assert_eq!((last.info.refused_samples, last.info.fault_stops), (0, 0));
+    }
+
+    #[test]
+    fn set_observation_switches_the_next_episode_between_truth_and_estimate() {
+        let mut env = Env::new(Scenario::default()).unwrap();
+        env.set_observation(ObservationSource::Estimated);
+        env.reset(5, Start::Segment(Segment::D3));
+        let estimated = (0..10).map(|_| env.step(Action::Forward)).last().unwrap();
+        assert_ne!(estimated.observation, estimated.truth, "the robot's view");
+        env.set_observation(ObservationSource::True);
+        env.reset(5, Start::Segment(Segment::D3));
+        let exact = (0..10).map(|_| env.step(Action::Forward)).last().unwrap();
+        assert_eq!(exact.observation, exact.truth, "the nominal world's true state");
+        assert_eq!(exact.truth, estimated.truth, "the same episode either way: the estimate did not change the drive");
     }
 
     #[test]

@@ -1,12 +1,15 @@
 //! `quantise`: the int8 file of an f32 policy, calibrated on the states that policy visits in
-//! simulated episodes of every segment (what `train` does at the end of a run), so an improved
-//! quantiser can be applied to a shipped policy without training again.
+//! simulated episodes of every segment, through the observations the training defaults use
+//! (what `train` does at the end of a run), so an improved quantiser can be applied to a shipped
+//! policy without training again.
 
 use std::path::PathBuf;
 
 use policy_core::{FloatNetwork, Network};
 
+use crate::dqn::config::DqnConfig;
 use crate::dqn::export::{action_agreement, calibration_inputs};
+use crate::dqn::trainer::training_observations;
 use crate::env::{Env, Segment};
 use crate::cli::ScenarioArg;
 use crate::trained::default_policy_path;
@@ -34,7 +37,8 @@ pub fn run(args: &QuantiseArgs) -> Result<(), Box<dyn std::error::Error>> {
     let f32_net = Network::from_bytes(&bytes).map_err(|e| format!("policy file {}: {e}", path.display()))?;
     let float = FloatNetwork::from_network(&f32_net).ok_or_else(|| format!("{} is not an f32 policy file", path.display()))?;
     let mut env = Env::new(args.scenario.load()?)?;
-    let calibration = calibration_inputs(&mut env, &f32_net, &Segment::ALL, args.seed)?;
+    let observations = training_observations(&DqnConfig::default(), env.scenario().sensors.observation);
+    let calibration = calibration_inputs(&mut env, &f32_net, &Segment::ALL, &observations, args.seed)?;
     let int8_bytes = float.quantise(&calibration)?;
     let int8_net = Network::from_bytes(&int8_bytes)?;
     std::fs::write(&out, &int8_bytes).map_err(|e| format!("cannot write {}: {e}", out.display()))?;

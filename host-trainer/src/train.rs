@@ -9,7 +9,7 @@ use crate::dqn::export::{self, RunSummary, write_policy_files};
 use crate::dqn::{DqnConfig, TrainSpec, Trainer, mirror_network};
 use crate::env::{Env, Segment};
 use crate::cli::{RandomizedScenarioArg, WriteError, write_json};
-use crate::scenario::Scenario;
+use crate::scenario::{ObservationSource, Scenario};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
@@ -153,7 +153,8 @@ fn write_mirrored(args: &TrainArgs, scenario: &Scenario, config: &DqnConfig, lis
         let mirrored = mirror_network(network);
         let bytes = mirrored.encode().map_err(|e| TrainCommandError::Export(export::ExportError::Weights(e)))?;
         let net = policy_core::Network::from_bytes(&bytes).map_err(|e| TrainCommandError::Export(export::ExportError::Weights(e)))?;
-        let calibration = export::calibration_inputs(&mut env, &net, &[image], config.seed)?;
+        let observations = crate::dqn::trainer::training_observations(config, scenario.sensors.observation);
+        let calibration = export::calibration_inputs(&mut env, &net, &[image], &observations, config.seed)?;
         let files = write_policy_files(&args.out.join(image.to_string()), &mirrored, &calibration)?;
         println!("{image}: mirror image of the {segment} network -> {}", files.f32_path.display());
     }
@@ -205,10 +206,12 @@ pub struct SeedRow {
     pub env_steps: u64,
     pub env_steps_per_s: f64,
     pub selected_episode: Option<u64>,
-    /// The run's training scenario, held-out starts: the pick.
+    /// The run's training scenario, held-out starts, on the true state and on the estimate.
     pub randomized: Vec<crate::episodes::SegmentReport>,
     pub nominal: Vec<crate::episodes::SegmentReport>,
-    /// Lowest per-segment goal rates.
+    pub estimated_randomized: Vec<crate::episodes::SegmentReport>,
+    pub estimated_nominal: Vec<crate::episodes::SegmentReport>,
+    /// Lowest per-segment goal rates over both observations: the pick.
     pub randomized_worst_reached: f64,
     pub nominal_worst_reached: f64,
     /// `nominal_worst_reached >= NOMINAL_SEED_TARGET`.
@@ -231,9 +234,11 @@ fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Res
         let config = DqnConfig { seed, ..config.clone() };
         let summary = train_one(args, &config, scenario, Segment::ALL.to_vec(), dir.clone())?;
         report(&summary);
-        let randomized = held_out_report(scenario, &summary.files.f32_path, args.pick_starts_per_segment)?;
-        let nominal = held_out_report(&scenario.nominal(), &summary.files.f32_path, args.pick_starts_per_segment)?;
-        let (randomized_worst_reached, nominal_worst_reached) = (worst_reached(&randomized), worst_reached(&nominal));
+        let judged = |world: &Scenario, observation| held_out_report(&world.observed_through(observation), &summary.files.f32_path, args.pick_starts_per_segment);
+        let (randomized, nominal) = (judged(scenario, ObservationSource::True)?, judged(&scenario.nominal(), ObservationSource::True)?);
+        let (estimated_randomized, estimated_nominal) = (judged(scenario, ObservationSource::Estimated)?, judged(&scenario.nominal(), ObservationSource::Estimated)?);
+        let randomized_worst_reached = worst_reached(&randomized).min(worst_reached(&estimated_randomized));
+        let nominal_worst_reached = worst_reached(&nominal).min(worst_reached(&estimated_nominal));
         rows.push(SeedRow {
             seed,
             dir,
@@ -243,6 +248,8 @@ fn train_seeds(args: &TrainArgs, config: &DqnConfig, scenario: &Scenario) -> Res
             selected_episode: summary.selected_episode,
             randomized,
             nominal,
+            estimated_randomized,
+            estimated_nominal,
             randomized_worst_reached,
             nominal_worst_reached,
             meets_nominal_target: nominal_worst_reached >= NOMINAL_SEED_TARGET,
@@ -278,14 +285,16 @@ fn mean_reached(segments: &[crate::episodes::SegmentReport]) -> f64 {
     segments.iter().map(|s| s.reached as f64 / s.episodes.max(1) as f64).sum::<f64>() / segments.len().max(1) as f64
 }
 
-/// The per-seed table as text: goal rate per segment, randomised and nominal.
+/// The per-seed table as text: goal rate per segment, randomised and nominal, true state and
+/// estimate.
 pub fn seed_table_text(table: &SeedTable) -> String {
     let rates = |segments: &[crate::episodes::SegmentReport]| segments.iter().map(|s| format!("{:>4}", s.reached)).collect::<Vec<_>>().join("");
-    let mut out = format!("seed  randomized D1-D5 reached   nominal D1-D5 reached   wall_s  steps/s  (of {} starts per segment)\n", table.starts_per_segment);
+    let mut out = format!("      true state: randomized  nominal             estimate: randomized    nominal  (D1-D5 reached of {} starts)  wall_s  steps/s\n", table.starts_per_segment);
     for r in &table.rows {
         let mark = if r.seed == table.best_seed { " <- shipped" } else { "" };
-        out += &format!("{:<6}{:<28}{:<24}{:>6.0}{:>9.0}{mark}\n", r.seed, rates(&r.randomized), rates(&r.nominal), r.wall_s, r.env_steps_per_s);
+        let columns = [&r.randomized, &r.nominal, &r.estimated_randomized, &r.estimated_nominal].map(|c| format!("{:<22}", rates(c)));
+        out += &format!("{:<6}{}{:>8.0}{:>9.0}{mark}\n", r.seed, columns.concat(), r.wall_s, r.env_steps_per_s);
     }
-    out += &format!("{} of {} seeds reach >= {:.0}% on the nominal world in every segment\n", table.seeds_meeting_nominal_target, table.rows.len(), NOMINAL_SEED_TARGET * 100.0);
+    out += &format!("{} of {} seeds reach >= {:.0}% on the nominal world in every segment, on both observations\n", table.seeds_meeting_nominal_target, table.rows.len(), NOMINAL_SEED_TARGET * 100.0);
     out
 }

@@ -1,17 +1,18 @@
-//! The shipped all-segment policy against the robustness targets (issue 13), f32 and int8, on
-//! unseen starts (the episodes `eval` runs with its default seed), written to
-//! target/reports/dqn.json:
+//! The shipped all-segment policy against its targets, f32 and int8, on unseen starts (the
+//! episodes `eval` runs with its default seed), on the true state and on the estimate from the
+//! robot's modelled sensors, written to target/reports/dqn.json:
 //! - the nominal default world, 200 starts per segment;
-//! - the randomised worlds (scenarios/randomized.toml), 100 starts per segment, beside straight
-//!   driving on the same worlds (how much of that world is easy);
-//! - each single-parameter extreme of the randomised ranges, 40 starts per segment.
+//! - the randomised worlds (scenarios/randomized.toml, sensor values drawn too), 100 starts per
+//!   segment, beside straight driving on the same worlds (how much of that world is easy);
+//! - each single-parameter extreme of the randomised ranges, sensor ranges included, 40 starts
+//!   per segment, on the estimate (the robot's view; the world's extremes are among them).
 
 use host_trainer::baseline::Baseline;
 use host_trainer::controller::Controller;
 use host_trainer::env::{Env, Segment, Start};
 use host_trainer::episodes::{EvalReport, episode_seed, run_episode, run_episodes};
 use host_trainer::robustness;
-use host_trainer::scenario::Scenario;
+use host_trainer::scenario::{ObservationSource, Scenario};
 use host_trainer::trained::{PolicyFile, default_policy_path};
 use policy_core::Action;
 use rayon::prelude::*;
@@ -31,6 +32,8 @@ const NOMINAL_WENT_OVER: f64 = 0.93;
 const NOMINAL_D3_MEDIAN_STEPS: f64 = 110.0;
 const RANDOMIZED_REACHED: f64 = 0.90;
 const EXTREME_WORST_REACHED: f64 = 0.85;
+/// The estimate may cost at most this many points against the true state, in any segment.
+const ESTIMATE_MAX_POINTS: f64 = 3.0;
 
 fn eval(scenario: &Scenario, file: &PolicyFile, starts: u32) -> EvalReport {
     let factory = file.clone().controller_factory();
@@ -45,14 +48,81 @@ fn worst(rates: &[f64]) -> f64 {
     rates.iter().copied().fold(1.0, f64::min)
 }
 
-/// Fraction of the states the f32 policy visits (nominal starts) on which int8 acts the same.
+/// Reached and went-over within `points` percentage points in every segment, in whole episodes
+/// (0.96 - 0.94 in f64 is a hair above 0.02).
+fn within_points(a: &EvalReport, b: &EvalReport, points: f64) -> bool {
+    a.segments.iter().zip(&b.segments).all(|(f, q)| {
+        let n = f.episodes as f64 / 100.0;
+        f.reached.abs_diff(q.reached) as f64 <= points * n && f.went_over.abs_diff(q.went_over) as f64 <= points * n
+    })
+}
+
+/// Both files on the nominal and the randomised worlds, through one observation.
+struct Observed {
+    f32_nominal: EvalReport,
+    int8_nominal: EvalReport,
+    f32_randomized: EvalReport,
+    int8_randomized: EvalReport,
+}
+
+impl Observed {
+    fn measure(observation: ObservationSource, f32_file: &PolicyFile, int8_file: &PolicyFile) -> Self {
+        let nominal = Scenario::default().observed_through(observation);
+        let randomized = Scenario::randomized().observed_through(observation);
+        Observed {
+            f32_nominal: eval(&nominal, f32_file, NOMINAL_STARTS),
+            int8_nominal: eval(&nominal, int8_file, NOMINAL_STARTS),
+            f32_randomized: eval(&randomized, f32_file, RANDOMIZED_STARTS),
+            int8_randomized: eval(&randomized, int8_file, RANDOMIZED_STARTS),
+        }
+    }
+
+    fn reports(&self) -> [&EvalReport; 4] {
+        [&self.f32_nominal, &self.int8_nominal, &self.f32_randomized, &self.int8_randomized]
+    }
+
+    /// Every segment within `points` of `other`'s, both files, both worlds.
+    fn within_points_of(&self, other: &Observed, points: f64) -> bool {
+        self.reports().iter().zip(other.reports()).all(|(a, b)| within_points(a, b, points))
+    }
+
+    fn print(&self, observation: ObservationSource) {
+        let [f, i, fr, ir] = self.reports().map(EvalReport::table);
+        print!("{} nominal f32:\n{f}nominal int8:\n{i}randomised f32:\n{fr}randomised int8:\n{ir}", observation.name());
+    }
+
+    /// The targets met by both files.
+    fn targets(&self) -> serde_json::Value {
+        let both = |nominal: bool, check: &dyn Fn(&EvalReport) -> bool| {
+            if nominal { check(&self.f32_nominal) && check(&self.int8_nominal) } else { check(&self.f32_randomized) && check(&self.int8_randomized) }
+        };
+        json!({
+            "nominal_reached_at_least_97_percent_every_segment": both(true, &|r| worst(&rates(r, |s| s.reached)) >= NOMINAL_REACHED),
+            "nominal_went_over_at_least_93_percent_every_segment": both(true, &|r| worst(&rates(r, |s| s.went_over)) >= NOMINAL_WENT_OVER),
+            "randomized_reached_at_least_90_percent_every_segment": both(false, &|r| worst(&rates(r, |s| s.reached)) >= RANDOMIZED_REACHED),
+            "int8_within_2_points_of_f32_every_segment": within_points(&self.f32_nominal, &self.int8_nominal, 2.0) && within_points(&self.f32_randomized, &self.int8_randomized, 2.0),
+        })
+    }
+
+    fn summary(&self) -> serde_json::Value {
+        json!({
+            "nominal": { "episodes_per_segment": NOMINAL_STARTS, "f32": summary(&self.f32_nominal), "int8": summary(&self.int8_nominal) },
+            "randomized": { "episodes_per_segment": RANDOMIZED_STARTS, "f32": summary(&self.f32_randomized), "int8": summary(&self.int8_randomized) },
+        })
+    }
+}
+
+/// Fraction of the states the f32 policy visits (nominal starts, true state and estimate) on
+/// which int8 acts the same.
 fn action_agreement(scenario: &Scenario, f32_file: &PolicyFile, int8_file: &PolicyFile, starts: u32) -> (f64, usize) {
-    let jobs: Vec<(Segment, u32)> = Segment::ALL.iter().flat_map(|&s| (0..starts).map(move |e| (s, e))).collect();
+    let observations = [ObservationSource::True, ObservationSource::Estimated];
+    let jobs: Vec<(ObservationSource, Segment, u32)> = observations.iter().flat_map(|&o| Segment::ALL.iter().flat_map(move |&s| (0..starts).map(move |e| (o, s, e)))).collect();
     let (same, compared) = jobs
         .par_iter()
         .map_init(
-            || Env::new(scenario.clone()).unwrap(),
-            |env, &(segment, episode)| {
+            || observations.map(|o| Env::new(scenario.observed_through(o)).unwrap()),
+            |envs, &(observation, segment, episode)| {
+                let env = &mut envs[usize::from(observation == ObservationSource::Estimated)];
                 let mut controller = f32_file.controller().recording();
                 run_episode(env, &mut controller, segment, episode_seed(EVAL_SEED, segment, episode), Start::Segment(segment));
                 let visited = controller.take_visited();
@@ -71,76 +141,73 @@ fn shipped_policy_figures() {
     let f32_file = PolicyFile::load(&default_policy_path(false)).unwrap();
     let int8_file = PolicyFile::load(&default_policy_path(true)).unwrap();
 
-    let (f32_nominal, int8_nominal) = (eval(&nominal, &f32_file, NOMINAL_STARTS), eval(&nominal, &int8_file, NOMINAL_STARTS));
-    let (f32_randomized, int8_randomized) = (eval(&randomized, &f32_file, RANDOMIZED_STARTS), eval(&randomized, &int8_file, RANDOMIZED_STARTS));
+    let truth = Observed::measure(ObservationSource::True, &f32_file, &int8_file);
+    let estimate = Observed::measure(ObservationSource::Estimated, &f32_file, &int8_file);
     let forward_factory = |_: Segment, seed: u64| Baseline::Forward.controller(seed);
     let forward_randomized = EvalReport::from_outcomes(&Segment::ALL, &run_episodes(&randomized, &Segment::ALL, RANDOMIZED_STARTS, EVAL_SEED, &forward_factory).unwrap());
-    let extremes = robustness::measure(&randomized, EXTREME_STARTS, EVAL_SEED, &f32_file.clone().controller_factory()).unwrap();
+    let extremes = robustness::measure(&randomized.observed_through(ObservationSource::Estimated), EXTREME_STARTS, EVAL_SEED, &f32_file.clone().controller_factory()).unwrap();
     let (agreement, compared) = action_agreement(&nominal, &f32_file, &int8_file, 100);
-    print!("nominal f32:\n{}nominal int8:\n{}", f32_nominal.table(), int8_nominal.table());
-    print!("randomised f32:\n{}randomised int8:\n{}randomised, straight driving:\n{}", f32_randomized.table(), int8_randomized.table(), forward_randomized.table());
-    print!("single-parameter extremes, f32:\n{}", extremes.table());
+    truth.print(ObservationSource::True);
+    estimate.print(ObservationSource::Estimated);
+    print!("randomised, straight driving:\n{}", forward_randomized.table());
+    print!("single-parameter extremes, f32, on the estimate:\n{}", extremes.table());
 
     let reached = |r: &EvalReport| rates(r, |s| s.reached);
     let went_over = |r: &EvalReport| rates(r, |s| s.went_over);
-    let d3_median = f32_nominal.segments.iter().find(|s| s.segment == "D3").and_then(|s| s.median_steps_reached);
-    // In whole episodes: 0.96 - 0.94 in f64 is a hair above 0.02.
-    let within_points = |a: &EvalReport, b: &EvalReport, points: f64| {
-        a.segments.iter().zip(&b.segments).all(|(f, q)| {
-            let n = f.episodes as f64 / 100.0;
-            f.reached.abs_diff(q.reached) as f64 <= points * n && f.went_over.abs_diff(q.went_over) as f64 <= points * n
-        })
-    };
-    let within_2_points = |a: &EvalReport, b: &EvalReport| within_points(a, b, 2.0);
-    let targets = json!({
-        "nominal_reached_at_least_97_percent_every_segment": worst(&reached(&f32_nominal)) >= NOMINAL_REACHED,
-        "nominal_went_over_at_least_93_percent_every_segment": worst(&went_over(&f32_nominal)) >= NOMINAL_WENT_OVER,
-        "nominal_d3_median_at_most_110_steps": d3_median.is_some_and(|m| m <= NOMINAL_D3_MEDIAN_STEPS),
-        "randomized_reached_at_least_90_percent_every_segment": worst(&reached(&f32_randomized)) >= RANDOMIZED_REACHED,
-        "extremes_worst_segment_at_least_85_percent": extremes.worst_reached >= EXTREME_WORST_REACHED,
-        "int8_within_2_points_of_f32_every_segment": within_2_points(&f32_nominal, &int8_nominal) && within_2_points(&f32_randomized, &int8_randomized),
-        "int8_action_agreement_at_least_99_percent": agreement >= 0.99,
-    });
-    let report = json!({
-        "policy_f32": f32_file.path(),
-        "policy_int8": int8_file.path(),
-        "seed": EVAL_SEED,
-        "nominal": { "episodes_per_segment": NOMINAL_STARTS, "f32": summary(&f32_nominal), "int8": summary(&int8_nominal), "d3_median_steps_f32": d3_median, "paper_d3_steps": PAPER_D3_STEPS },
-        "randomized": { "episodes_per_segment": RANDOMIZED_STARTS, "f32": summary(&f32_randomized), "int8": summary(&int8_randomized), "straight_driving": summary(&forward_randomized) },
-        "extremes": extremes,
-        "extremes_below_target": extremes.extremes.iter().filter(|e| e.worst_reached < EXTREME_WORST_REACHED).map(|e| &e.name).collect::<Vec<_>>(),
-        "int8_action_agreement": agreement,
-        "states_compared": compared,
-        "targets": targets,
-    });
+    let d3_median = truth.f32_nominal.segments.iter().find(|s| s.segment == "D3").and_then(|s| s.median_steps_reached);
+    let estimate_within = estimate.within_points_of(&truth, ESTIMATE_MAX_POINTS);
+    let mut targets = truth.targets();
+    targets["nominal_d3_median_at_most_110_steps"] = json!(d3_median.is_some_and(|m| m <= NOMINAL_D3_MEDIAN_STEPS));
+    targets["extremes_worst_segment_at_least_85_percent"] = json!(extremes.worst_reached >= EXTREME_WORST_REACHED);
+    targets["int8_action_agreement_at_least_99_percent"] = json!(agreement >= 0.99);
+    targets["estimated"] = estimate.targets();
+    targets["estimated"]["within_3_points_of_the_true_state_every_segment"] = json!(estimate_within);
+    let mut report = truth.summary();
+    report["nominal"]["d3_median_steps_f32"] = json!(d3_median);
+    report["nominal"]["paper_d3_steps"] = json!(PAPER_D3_STEPS);
+    report["randomized"]["straight_driving"] = summary(&forward_randomized);
+    report["estimated"] = estimate.summary();
+    report["policy_f32"] = json!(f32_file.path());
+    report["policy_int8"] = json!(int8_file.path());
+    report["seed"] = json!(EVAL_SEED);
+    report["extremes_observation"] = json!(ObservationSource::Estimated.name());
+    report["extremes_below_target"] = json!(extremes.extremes.iter().filter(|e| e.worst_reached < EXTREME_WORST_REACHED).map(|e| &e.name).collect::<Vec<_>>());
+    report["extremes"] = json!(extremes);
+    report["int8_action_agreement"] = json!(agreement);
+    report["states_compared"] = json!(compared);
+    report["targets"] = targets.clone();
     reports::write("dqn", &report).unwrap();
     println!("int8 action agreement {:.2}% on {compared} states; D3 median steps {d3_median:?} (paper {PAPER_D3_STEPS})", agreement * 100.0);
     println!("targets: {targets}");
 
     // Asserted: what this policy meets with a margin (policies/README.md has the figures), so CI
-    // fails if a change to the simulation or the policy loses it. The issue's targets are recorded
-    // above as met or not.
+    // fails if a change to the simulation, the sensors, the estimator or the policy loses it. The
+    // targets are recorded above as met or not.
     assert!(agreement >= ASSERTED_INT8_AGREEMENT, "int8 and f32 pick the same action on {:.2}% of {compared} visited states (< {:.1}%)", agreement * 100.0, ASSERTED_INT8_AGREEMENT * 100.0);
-    assert!(within_points(&f32_nominal, &int8_nominal, ASSERTED_INT8_MAX_POINTS), "int8 differs from f32 by more than {ASSERTED_INT8_MAX_POINTS} points on the nominal world");
-    for (segment, rate) in Segment::ALL.iter().zip(reached(&f32_nominal)) {
-        assert!(rate >= ASSERTED_NOMINAL_REACHED, "{segment}: f32 reached the goal in {:.1}% of nominal starts (< {:.0}%)", rate * 100.0, ASSERTED_NOMINAL_REACHED * 100.0);
+    for (observation, observed) in [(ObservationSource::True, &truth), (ObservationSource::Estimated, &estimate)] {
+        let name = observation.name();
+        assert!(within_points(&observed.f32_nominal, &observed.int8_nominal, ASSERTED_INT8_MAX_POINTS), "{name}: int8 differs from f32 by more than {ASSERTED_INT8_MAX_POINTS} points on the nominal world");
+        for (segment, rate) in Segment::ALL.iter().zip(reached(&observed.f32_nominal)) {
+            assert!(rate >= ASSERTED_NOMINAL_REACHED, "{name}, {segment}: f32 reached the goal in {:.1}% of nominal starts (< {:.0}%)", rate * 100.0, ASSERTED_NOMINAL_REACHED * 100.0);
+        }
+        for (segment, rate) in Segment::ALL.iter().zip(reached(&observed.f32_randomized)) {
+            assert!(rate >= ASSERTED_RANDOMIZED_REACHED, "{name}, {segment}: f32 reached the goal in {:.1}% of randomised starts (< {:.0}%)", rate * 100.0, ASSERTED_RANDOMIZED_REACHED * 100.0);
+        }
+        for (segment, rate) in Segment::ALL.iter().zip(went_over(&observed.f32_nominal)) {
+            assert!(rate >= ASSERTED_NOMINAL_WENT_OVER, "{name}, {segment}: f32 went over the sphere in {:.1}% of nominal starts (< {:.0}%)", rate * 100.0, ASSERTED_NOMINAL_WENT_OVER * 100.0);
+        }
     }
-    for (segment, rate) in Segment::ALL.iter().zip(reached(&f32_randomized)) {
-        assert!(rate >= ASSERTED_RANDOMIZED_REACHED, "{segment}: f32 reached the goal in {:.1}% of randomised starts (< {:.0}%)", rate * 100.0, ASSERTED_RANDOMIZED_REACHED * 100.0);
-    }
-    for (segment, rate) in Segment::ALL.iter().zip(went_over(&f32_nominal)) {
-        assert!(rate >= ASSERTED_NOMINAL_WENT_OVER, "{segment}: f32 went over the sphere in {:.1}% of nominal starts (< {:.0}%)", rate * 100.0, ASSERTED_NOMINAL_WENT_OVER * 100.0);
-    }
+    assert!(estimate.within_points_of(&truth, ASSERTED_ESTIMATE_MAX_POINTS), "the estimate costs more than {ASSERTED_ESTIMATE_MAX_POINTS} points against the true state in a segment");
     let held: Vec<&str> = extremes.extremes.iter().filter(|e| e.worst_reached >= EXTREME_WORST_REACHED).map(|e| e.name.as_str()).collect();
     assert!(
-        held.len() >= ASSERTED_EXTREMES_HELD,
-        "only {} of {} single-parameter extremes keep every segment >= {:.0}% (asserted {ASSERTED_EXTREMES_HELD}): {held:?}",
+        held.len() + ASSERTED_EXTREMES_MISSED >= extremes.extremes.len(),
+        "only {} of {} single-parameter extremes keep every segment >= {:.0}% (asserted all but {ASSERTED_EXTREMES_MISSED}): {held:?}",
         held.len(),
         extremes.extremes.len(),
         EXTREME_WORST_REACHED * 100.0
     );
     let forward_mean = reached(&forward_randomized).iter().sum::<f64>() / 5.0;
-    let policy_mean = reached(&f32_randomized).iter().sum::<f64>() / 5.0;
+    let policy_mean = reached(&truth.f32_randomized).iter().sum::<f64>() / 5.0;
     assert!(policy_mean > forward_mean + 0.3, "on the randomised worlds the policy ({policy_mean:.2}) must beat straight driving ({forward_mean:.2}) clearly");
 }
 
@@ -158,7 +225,8 @@ fn summary(report: &EvalReport) -> serde_json::Value {
 const ASSERTED_NOMINAL_REACHED: f64 = 0.96;
 const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.96;
 const ASSERTED_RANDOMIZED_REACHED: f64 = 0.86;
-const ASSERTED_EXTREMES_HELD: usize = 34;
+const ASSERTED_EXTREMES_MISSED: usize = 2;
+const ASSERTED_ESTIMATE_MAX_POINTS: f64 = 5.0;
 const ASSERTED_INT8_MAX_POINTS: f64 = 3.5;
 const ASSERTED_INT8_AGREEMENT: f64 = 0.985;
 

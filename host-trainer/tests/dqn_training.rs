@@ -342,7 +342,9 @@ fn several_seeds_are_trained_judged_on_held_out_starts_and_the_best_is_copied() 
     let rows = table["rows"].as_array().unwrap();
     assert_eq!(rows.iter().map(|r| r["seed"].as_u64().unwrap()).collect::<Vec<_>>(), [4, 5]);
     for row in rows {
-        assert_eq!(row["randomized"].as_array().unwrap().len(), 5, "every segment judged");
+        for judged in ["randomized", "nominal", "estimated_randomized", "estimated_nominal"] {
+            assert_eq!(row[judged].as_array().unwrap().len(), 5, "{judged}: every segment judged");
+        }
         let seed_dir = dir.join(format!("seed-{}", row["seed"]));
         assert!(seed_dir.join("policy.postcard").exists() && seed_dir.join(TRAINING_PAGE).exists(), "{} holds its policy and page", seed_dir.display());
     }

@@ -174,7 +174,7 @@ fn flat_ground_kinematics_match_ideal_tracks() {
     assert!((back_m_s / belt_m_s + 1.0).abs() < 0.05, "backward speed {back_m_s}");
     assert!(straight_yaw.abs() < 0.01, "straight driving turns at {straight_yaw} rad/s");
     // Skid steering turns slower than the no-slip ideal: the track ends scrub sideways. The band
-    // is what this model shows (about 0.25, as the PLATFORM.md probe saw) with room either way, and both directions agree.
+    // is what this model shows (about 0.25) with room either way, and both directions agree.
     assert!((0.15..=0.45).contains(&spin_ratio), "spin ratio {spin_ratio}");
     assert!((spin_ccw + spin_cw).abs() < 0.02 * ideal_spin_rad_s, "spin directions differ: {spin_ccw} vs {spin_cw}");
     // Action 7 (left forward): turns clockwise and moves forward at about half the belt speed.

@@ -101,6 +101,12 @@ pub struct DqnConfig {
     /// nominal world (every range at zero width), so the robot as built stays in the training
     /// mix once the ranges are open.
     pub nominal_episode_fraction: f32,
+    /// This fraction of the training episodes, drawn per world by seed, observes through the
+    /// robot's sensors and state estimator (`[sensors]`, `[estimator]`), the rest what the
+    /// scenario's `sensors.observation` says; selection then judges every world through both.
+    /// A policy trained on the estimate alone learns the estimator's own lag and fails on a
+    /// better estimate; on the true state alone it fails on the estimate.
+    pub estimated_episode_fraction: f32,
     /// Curriculum: this fraction of the training episodes, drawn per episode by seed, replays the
     /// world and start of a recent training episode that did not go over to the goal (the same
     /// draws, fresh exploration), so the rare hard corners of the ranges (a large sphere on worn
@@ -194,6 +200,7 @@ impl Default for DqnConfig {
             randomize_ramp_episodes: 1500,
             randomize_margin: 0.0,
             nominal_episode_fraction: 0.0,
+            estimated_episode_fraction: 0.5,
             failed_world_fraction: 0.0,
             failed_worlds_kept: 256,
             went_around_reward: 0.25,
@@ -234,6 +241,7 @@ impl DqnConfig {
             parallel_envs: 1,
             steps_per_env_per_round: 1,
             randomize_ramp_episodes: 0,
+            estimated_episode_fraction: 0.0,
             went_around_reward: 1.0,
             bootstrap_step_limit: false,
             symmetry: Symmetry::None,
@@ -382,7 +390,11 @@ impl DqnConfig {
                 return fail(name, &value, "must be > 0");
             }
         }
-        for (name, fraction) in [("nominal_episode_fraction", self.nominal_episode_fraction), ("failed_world_fraction", self.failed_world_fraction)] {
+        for (name, fraction) in [
+            ("nominal_episode_fraction", self.nominal_episode_fraction),
+            ("estimated_episode_fraction", self.estimated_episode_fraction),
+            ("failed_world_fraction", self.failed_world_fraction),
+        ] {
             if !(0.0..=1.0).contains(&fraction) {
                 return fail(name, &fraction, "must lie in [0, 1]");
             }
@@ -534,6 +546,7 @@ mod tests {
         assert!(matches!(c.validate(), Err(ConfigError::OutOfRange { name: "init_policy", .. })));
         for (c, name) in [
             (DqnConfig { nominal_episode_fraction: 1.5, ..DqnConfig::default() }, "nominal_episode_fraction"),
+            (DqnConfig { estimated_episode_fraction: -0.1, ..DqnConfig::default() }, "estimated_episode_fraction"),
             (DqnConfig { failed_world_fraction: -0.1, ..DqnConfig::default() }, "failed_world_fraction"),
             (DqnConfig { failed_worlds_kept: 0, ..DqnConfig::default() }, "failed_worlds_kept"),
             (DqnConfig { epsilon_spread: -1.0, ..DqnConfig::default() }, "epsilon_spread"),

@@ -7,9 +7,10 @@ use serde::Serialize;
 
 use super::config::DqnConfig;
 use super::metrics::{self, recent_summary};
-use super::trainer::{CALIBRATE_SEED_SALT, TrainOutcome, derived_seed};
+use super::trainer::{CALIBRATE_SEED_SALT, TrainOutcome, derived_seed, training_observations};
 use crate::env::{Env, Segment, Start};
 use crate::episodes::run_episode;
+use crate::scenario::ObservationSource;
 use crate::trained::TrainedController;
 
 /// Greedy episodes per segment whose visited state stacks calibrate the int8 file (activation
@@ -36,13 +37,17 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ExportError + '_ {
     move |source| ExportError::Io { path: path.display().to_string(), source }
 }
 
-/// State stacks the f32 policy visits greedily from the calibration starts of `segments`.
-pub fn calibration_inputs(env: &mut Env, network: &Network<'_>, segments: &[Segment], seed: u64) -> Result<Vec<Vec<f32>>, ExportError> {
+/// State stacks the f32 policy visits greedily from the calibration starts of `segments`, seen
+/// through each of `observations` (the int8 file must serve the true state and the estimate).
+pub fn calibration_inputs(env: &mut Env, network: &Network<'_>, segments: &[Segment], observations: &[ObservationSource], seed: u64) -> Result<Vec<Vec<f32>>, ExportError> {
     let mut controller = TrainedController::new(network.clone()).map_err(ExportError::Weights)?.recording();
-    for (s, &segment) in segments.iter().enumerate() {
-        for k in 0..CALIBRATION_STARTS_PER_SEGMENT {
-            let start_seed = derived_seed(seed, CALIBRATE_SEED_SALT, (s as u64) << 32 | k as u64);
-            run_episode(env, &mut controller, segment, start_seed, Start::Segment(segment));
+    for &observation in observations {
+        env.set_observation(observation);
+        for (s, &segment) in segments.iter().enumerate() {
+            for k in 0..CALIBRATION_STARTS_PER_SEGMENT {
+                let start_seed = derived_seed(seed, CALIBRATE_SEED_SALT, (s as u64) << 32 | k as u64);
+                run_episode(env, &mut controller, segment, start_seed, Start::Segment(segment));
+            }
         }
     }
     Ok(controller.take_visited())
@@ -110,7 +115,8 @@ pub fn write_run(dir: &Path, env: &mut Env, config: &DqnConfig, segments: &[Segm
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let f32_bytes = outcome.network.encode().map_err(ExportError::Weights)?;
     let f32_net = Network::from_bytes(&f32_bytes).map_err(ExportError::Weights)?;
-    let calibration = calibration_inputs(env, &f32_net, segments, config.seed)?;
+    let observations = training_observations(config, env.scenario().sensors.observation);
+    let calibration = calibration_inputs(env, &f32_net, segments, &observations, config.seed)?;
     let files = write_policy_files(dir, &outcome.network, &calibration)?;
     metrics::plot_rewards(&dir.join("reward.png"), &outcome.records)?;
     let (last100_mean_return, last100_goal_rate) = recent_summary(&outcome.records);

@@ -26,7 +26,7 @@ use super::metrics::{JudgedWorld, SegmentRate};
 use super::trainer::TrainError;
 use crate::env::{Env, Segment, Start};
 use crate::episodes::{episode_seed, run_episode};
-use crate::scenario::Scenario;
+use crate::scenario::{ObservationSource, Scenario};
 use crate::trained::TrainedController;
 
 /// How a network did on held-out starts: the fraction that succeeded in each world's each
@@ -56,18 +56,25 @@ impl Score {
 #[derive(Debug, Clone)]
 pub struct Judge {
     /// The training scenario as written (every range at full width, without the training
-    /// margin) and, when it is randomised and the config asks for it, its nominal world.
-    worlds: Vec<Scenario>,
+    /// margin) and, when it is randomised and the config asks for it, its nominal world; each
+    /// seen through every observation training uses.
+    worlds: Vec<(JudgedWorld, Scenario)>,
     segments: Vec<Segment>,
 }
 
 impl Judge {
-    /// Judges in `scenario` and, with `nominal` (and a randomised scenario), its nominal world.
-    pub fn new(scenario: &Scenario, segments: &[Segment], nominal: bool) -> Result<Self, TrainError> {
-        let nominal = (nominal && scenario.randomize.is_some()).then(|| scenario.nominal());
-        let worlds: Vec<Scenario> = std::iter::once(scenario.clone()).chain(nominal).collect();
-        for world in &worlds {
-            Env::new(world.clone())?;
+    /// Judges in `scenario` and, with `nominal` (and a randomised scenario), its nominal world,
+    /// each through every one of `observations`.
+    pub fn new(scenario: &Scenario, segments: &[Segment], nominal: bool, observations: &[ObservationSource]) -> Result<Self, TrainError> {
+        let nominal = (nominal && scenario.randomize.is_some()).then(|| (JudgedWorld::Nominal, scenario.nominal()));
+        let kinds: Vec<(JudgedWorld, Scenario)> = std::iter::once((JudgedWorld::Training, scenario.clone())).chain(nominal).collect();
+        let mut worlds = Vec::new();
+        for &observation in observations {
+            for (kind, world) in &kinds {
+                let world = world.observed_through(observation);
+                Env::new(world.clone())?;
+                worlds.push((*kind, world));
+            }
         }
         Ok(Self { worlds, segments: segments.to_vec() })
     }
@@ -82,9 +89,10 @@ impl Judge {
         (cell / self.segments.len(), self.segments[cell % self.segments.len()])
     }
 
-    /// What the `world`-th world of the judgement is.
-    fn world_kind(&self, world: usize) -> JudgedWorld {
-        if world == 0 { JudgedWorld::Training } else { JudgedWorld::Nominal }
+    /// A rate of the `world`-th world of the judgement.
+    fn rate(&self, world: usize, segment: Segment, rate: f32) -> SegmentRate {
+        let (kind, scenario) = &self.worlds[world];
+        SegmentRate { world: *kind, observation: scenario.sensors.observation, segment, rate }
     }
 
     /// Greedy episodes of the policy file `weights` on `starts_per_segment` held-out starts per
@@ -263,12 +271,12 @@ impl Judgement {
         let mut envs: Vec<Option<Env>> = self.judge.worlds.iter().map(|_| None).collect();
         let mut play_job = |i: usize| {
             let (_, world, segment, episode) = self.job(i);
-            let scenario = &self.judge.worlds[world];
+            let (_, scenario) = &self.judge.worlds[world];
             let env = envs[world].get_or_insert_with(|| Env::new(scenario.clone()).expect("validated in Judge::new"));
             let mut controller = TrainedController::new(network.clone()).expect("validated in Judgement::new");
             let outcome = run_episode(env, &mut controller, segment, episode_seed(self.seed, segment, episode), Start::Segment(segment));
             // On randomised worlds reaching the goal counts, on the nominal one going over too:
-            // what issue 13's targets count.
+            // what the targets count.
             let must_go_over = scenario.randomize.is_none();
             let _ = self.succeeded[i].set(outcome.reached_goal() && (outcome.went_over || !must_go_over));
             self.give_up_if_hopeless();
@@ -308,7 +316,7 @@ impl Judgement {
             .enumerate()
             .map(|(cell, &n)| {
                 let (world, segment) = self.judge.cell(cell);
-                SegmentRate { world: self.judge.world_kind(world), segment, rate: n as f32 / self.starts_per_segment as f32 }
+                self.judge.rate(world, segment, n as f32 / self.starts_per_segment as f32)
             })
             .collect();
         Score { rates }
@@ -437,7 +445,7 @@ mod tests {
     use crate::episodes::run_episodes;
 
     fn judge() -> Judge {
-        Judge::new(&Scenario::randomized(), &[Segment::D1, Segment::D3], true).unwrap()
+        Judge::new(&Scenario::randomized(), &[Segment::D1, Segment::D3], true, &[ObservationSource::True]).unwrap()
     }
 
     fn shipped() -> Vec<u8> {
@@ -454,10 +462,24 @@ mod tests {
             let outcomes = run_episodes(&world, &[Segment::D1, Segment::D3], starts, seed, &factory).unwrap();
             for segment in [Segment::D1, Segment::D3] {
                 let ok = outcomes.iter().filter(|o| o.segment == segment && o.reached_goal() && (o.went_over || !must_go_over)).count();
-                rates.push(SegmentRate { world: kind, segment, rate: ok as f32 / starts as f32 });
+                rates.push(SegmentRate { world: kind, observation: ObservationSource::True, segment, rate: ok as f32 / starts as f32 });
             }
         }
         Score { rates }
+    }
+
+    #[test]
+    fn each_observation_is_judged_in_each_world() {
+        use ObservationSource::{Estimated, True};
+        let both = Judge::new(&Scenario::randomized(), &[Segment::D1, Segment::D3], true, &[True, Estimated]).unwrap();
+        let rates = both.score(&shipped(), 2, 11).unwrap().rates;
+        let cells: Vec<_> = rates.iter().map(|r| (r.world, r.observation, r.segment)).collect();
+        let expected: Vec<_> = [True, Estimated]
+            .into_iter()
+            .flat_map(|o| [JudgedWorld::Training, JudgedWorld::Nominal].into_iter().flat_map(move |w| [Segment::D1, Segment::D3].map(|s| (w, o, s))))
+            .collect();
+        assert_eq!(cells, expected);
+        assert_eq!(rates[..4], judge().score(&shipped(), 2, 11).unwrap().rates[..], "the true state's cells as judged alone");
     }
 
     #[test]

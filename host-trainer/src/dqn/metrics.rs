@@ -7,6 +7,7 @@ use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::env::Segment;
+use crate::scenario::ObservationSource;
 
 /// Window of the moving average in the plot and the progress bar (the paper's 100 episodes).
 pub const MOVING_AVERAGE_EPISODES: usize = 100;
@@ -69,6 +70,8 @@ pub enum JudgedNetwork {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SegmentRate {
     pub world: JudgedWorld,
+    #[serde(default)]
+    pub observation: ObservationSource,
     pub segment: Segment,
     pub rate: f32,
 }
@@ -79,7 +82,7 @@ impl std::fmt::Display for SegmentRate {
             JudgedWorld::Training => "training",
             JudgedWorld::Nominal => "nominal",
         };
-        write!(f, "{world} {}", self.segment.name())
+        write!(f, "{world} {} {}", self.observation.name(), self.segment.name())
     }
 }
 

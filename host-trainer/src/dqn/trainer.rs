@@ -42,7 +42,7 @@ use super::metrics::{EpisodeRecord, JudgedNetwork, METRICS_FILE, MetricsLog, Sel
 use super::normalise::Normaliser;
 use super::replay::{Batch, ReplayBuffer, Transition};
 use crate::env::{Env, Info, Segment, Start};
-use crate::scenario::Scenario;
+use crate::scenario::{ObservationSource, Scenario};
 
 /// Network input width.
 pub const D_IN: usize = STACK_LEN * OBS_LEN;
@@ -56,6 +56,7 @@ const SELECT_SEED_SALT: u64 = 0x5345_4c45_4354_0000;
 const FINAL_SEED_SALT: u64 = 0x4649_4e41_4c00_0000;
 const NOMINAL_SEED_SALT: u64 = 0x4e4f_4d49_4e00_0000;
 const FAILED_WORLD_SEED_SALT: u64 = 0x4641_494c_4544_0000;
+const OBSERVATION_SEED_SALT: u64 = 0x4f42_5345_5256_0000;
 pub const CALIBRATE_SEED_SALT: u64 = 0x4341_4c49_4200_0000;
 
 /// A deterministic, well-mixed seed for item `index` of stream `salt` in run `seed` (SplitMix64).
@@ -71,6 +72,22 @@ pub fn derived_seed(seed: u64, salt: u64, index: u64) -> u64 {
 fn episode_width(c: &DqnConfig, index: u64) -> f32 {
     let nominal = unit_draw(derived_seed(c.seed, NOMINAL_SEED_SALT, index)) < c.nominal_episode_fraction;
     if nominal { 0.0 } else { c.randomization_width(index) }
+}
+
+/// What training world `index` observes: the estimate for the `estimated_episode_fraction` of
+/// worlds, `scenario` (the scenario's `sensors.observation`) otherwise.
+fn world_observation(c: &DqnConfig, index: u64, scenario: ObservationSource) -> ObservationSource {
+    let estimated = unit_draw(derived_seed(c.seed, OBSERVATION_SEED_SALT, index)) < c.estimated_episode_fraction;
+    if estimated { ObservationSource::Estimated } else { scenario }
+}
+
+/// The observations training uses, so selection judges through each and int8 calibrates on each.
+pub fn training_observations(c: &DqnConfig, scenario: ObservationSource) -> Vec<ObservationSource> {
+    let mut observations = vec![scenario];
+    if c.estimated_episode_fraction > 0.0 && scenario != ObservationSource::Estimated {
+        observations.push(ObservationSource::Estimated);
+    }
+    observations
 }
 
 /// A number in [0, 1) from a derived seed's top 24 bits.
@@ -350,6 +367,7 @@ impl<'a> Collect<'a> {
         let c = self.config;
         let segment = self.segment_of(world);
         slot.env.set_randomization_width(episode_width(c, world));
+        slot.env.set_observation(world_observation(c, world, slot.env.scenario().sensors.observation));
         let first = slot.env.reset(derived_seed(c.seed, TRAIN_SEED_SALT, world), Start::Segment(segment));
         let mut stack = StateStack::new();
         stack.push(&first);
@@ -575,7 +593,7 @@ impl Trainer {
         std::fs::create_dir_all(&spec.dir).map_err(|source| TrainError::Io { path: spec.dir.display().to_string(), source })?;
         let metrics_path = spec.dir.join(METRICS_FILE);
         let metrics = MetricsLog::start(metrics_path.clone(), &run.records).map_err(|source| TrainError::Io { path: metrics_path.display().to_string(), source })?;
-        let judge = BackgroundJudge::new(Judge::new(&spec.scenario, &spec.segments, c.judge_nominal)?);
+        let judge = BackgroundJudge::new(Judge::new(&spec.scenario, &spec.segments, c.judge_nominal, &training_observations(c, spec.scenario.sensors.observation))?);
         let mut trainer =
             Self { timing: RoundTiming::default(), judge, ahead_for: None, finals_settled: false, sample_rng: run.sample_rng.restore(), spec, agent, run, slots, batch: Batch::default(), progress, metrics };
         trainer.restore_in_flight()?;
@@ -1058,7 +1076,7 @@ mod tests {
     }
 
     fn score(rates: [f32; 2]) -> Score {
-        Score { rates: rates.iter().zip([Segment::D1, Segment::D3]).map(|(&rate, segment)| SegmentRate { world: JudgedWorld::Training, segment, rate }).collect() }
+        Score { rates: rates.iter().zip([Segment::D1, Segment::D3]).map(|(&rate, segment)| SegmentRate { world: JudgedWorld::Training, observation: ObservationSource::True, segment, rate }).collect() }
     }
 
     /// A selection stops below the last finalist: worse in the worst segment, or level there and
@@ -1092,5 +1110,18 @@ mod tests {
         assert_ne!(widths, (100..10_100).map(|i| episode_width(&DqnConfig { seed: 2, ..c.clone() }, i)).collect::<Vec<_>>());
         let ramp_only = DqnConfig { nominal_episode_fraction: 0.0, ..c };
         assert_eq!((episode_width(&ramp_only, 50), episode_width(&ramp_only, 5000)), (0.5, 1.0));
+    }
+
+    #[test]
+    fn the_estimated_share_of_worlds_is_drawn_by_seed_and_judged_through_both() {
+        use ObservationSource::{Estimated, True};
+        let share = |c: &DqnConfig, scenario| (0..10_000).filter(|&i| world_observation(c, i, scenario) == Estimated).count() as f32 / 10_000.0;
+        let c = DqnConfig::default();
+        assert!((share(&c, True) - c.estimated_episode_fraction).abs() < 0.02, "{}", share(&c, True));
+        assert_eq!(share(&c, Estimated), 1.0, "a scenario observing the estimate keeps it in every world");
+        assert_eq!(share(&DqnConfig { estimated_episode_fraction: 0.0, ..c.clone() }, True), 0.0);
+        assert_eq!(training_observations(&c, True), [True, Estimated]);
+        assert_eq!(training_observations(&c, Estimated), [Estimated]);
+        assert_eq!(training_observations(&DqnConfig::paper(), True), [True], "the paper observes the true state");
     }
 }

@@ -325,6 +325,11 @@ impl Scenario {
         Scenario { randomize: None, ..self.clone() }
     }
 
+    /// This scenario seen through `observation`.
+    pub fn observed_through(&self, observation: ObservationSource) -> Scenario {
+        Scenario { sensors: SensorParams { observation, ..self.sensors }, ..self.clone() }
+    }
+
     /// This scenario with its `[randomize]` ranges widened by `margin` ([`Randomization::widened`]).
     /// Not checked here: [`crate::env::Env::new`] refuses, by key, a widened extreme that gives an
     /// invalid world, as it does any scenario's.

@@ -77,7 +77,7 @@ impl SimWorld {
         let params = &mut physics.integration_parameters;
         params.dt = 1.0 / scenario.physics.rate_hz;
         params.num_solver_iterations = scenario.physics.solver_iterations as usize;
-        // The default simplified friction cannot skid-steer (PLATFORM.md section 4).
+        // rapier's default simplified friction model cannot skid-steer: the tracks would not turn the body.
         params.friction_model = FrictionModel::Coulomb;
 
         physics.insert_collider(
