@@ -1,4 +1,4 @@
-//! Host side of the firmware (issue 5).
+//! Host side of the firmware.
 //!
 //! - [`board`]: the board table (`firmware/boards.toml`).
 //! - [`fixtures`]: the weights and golden files an image embeds (shared with the firmware's build).

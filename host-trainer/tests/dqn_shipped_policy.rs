@@ -26,7 +26,7 @@ const EVAL_SEED: u64 = 0;
 /// The paper's D3 episode (Section IV): 137 steps to the goal.
 const PAPER_D3_STEPS: u32 = 137;
 
-/// The targets.
+/// The targets.
 const NOMINAL_REACHED: f64 = 0.97;
 const NOMINAL_WENT_OVER: f64 = 0.93;
 const NOMINAL_D3_MEDIAN_STEPS: f64 = 110.0;

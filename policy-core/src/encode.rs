@@ -208,8 +208,8 @@ impl FloatNetwork {
     /// scale, because the Q-values of a trained policy differ between actions by a fraction of a
     /// percent and int8 rounding there alone flips about one greedy action in twenty. Each layer
     /// is first refitted to the quantised layers before it (`refit_to_float_outputs`), and each
-    /// hidden layer's rounding is unbiased (`bias_corrected`): on session 20's policy the two took
-    /// int8's agreement with f32 on unseen nominal states from 95.9% to 99.2%.
+    /// hidden layer's rounding is unbiased (`bias_corrected`): on the policy shipped at ebbce4e the
+    /// two took int8's agreement with f32 on unseen nominal states from 95.9% to 99.2%.
     pub fn quantise<I: AsRef<[f32]>>(&self, calibration: &[I]) -> Result<Vec<u8>, QuantiseError> {
         self.encode().map_err(QuantiseError::Invalid)?;
         if calibration.is_empty() {

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# host-trainer simulation (issue 3): unit tests, the fidelity suite (figures written to
+# host-trainer simulation: unit tests, the fidelity suite (figures written to
 # target/reports/sim.json), and smoke runs of eval, replay and bench (with the MuJoCo speed peer
-# beside rapier, issue 16). Release builds: the physics is about 30x slower in debug. The DQN tests
+# beside rapier). Release builds: the physics is about 30x slower in debug. The DQN tests
 # run in 35-dqn.sh.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# DQN (issue 4): training, export and resume tests, and the shipped policy's acceptance figures
+# DQN: training, export and resume tests, and the shipped policy's acceptance figures
 # (100 unseen starts per segment, f32 and int8; written to target/reports/dqn.json).
 # Release builds: training in a debug build is about 100x slower.
 set -euo pipefail

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# can-bridge (issue 6): unit and property tests, the no_std build for Cortex-M, the vcan suite with
+# can-bridge: unit and property tests, the no_std build for Cortex-M, the vcan suite with
 # independent peers (candump, cantools, python-canopen, python-can ODrive) and the 1 kHz bench in
 # one VM boot (scripts/vcan/run-with-vcan.sh), and a short fuzz run of the frame decoders.
 # Figures: target/reports/can-bridge.json.
@@ -12,7 +12,7 @@ scripts/need pip python-can cantools canopen
 cargo test --release -p can-bridge
 # The frame layer without default features is no_std: it must build for a Cortex-M4F.
 CARGO_TARGET_DIR=target/thumb scripts/cross-cargo thumbv7em-none-eabihf build --release -p can-bridge --no-default-features
-# aarch64 Linux (a Raspberry Pi or Jetson on the robot, issue 14): the bridge binary, and its unit
+# aarch64 Linux (a Raspberry Pi or Jetson on the robot): the bridge binary, and its unit
 # and property tests (frame layouts, protocol state machines, config) run under qemu-aarch64.
 mkdir -p target/reports
 aarch64_log=target/reports/can-bridge-aarch64.log
@@ -27,7 +27,7 @@ aarch64_tests=$(sed -n 's/^test result: ok\. \([0-9]*\) passed.*/\1/p' "$aarch64
 test_binary=$(scripts/test-binary can-bridge vcan)
 bridge_binary=$(dirname "$(dirname "$test_binary")")/can-bridge
 [ -x "$bridge_binary" ] || { echo "40-can: bridge binary $bridge_binary missing" >&2; exit 1; }
-# Installable on the robot (issue 14): `cargo install` outside the repository, a copied config,
+# Installable on the robot: `cargo install` outside the repository, a copied config,
 # and the systemd unit checked by systemd itself with the installed paths.
 install_root=/var/tmp/crawler-can-bridge-install
 rm -rf "$install_root"
@@ -44,7 +44,7 @@ mkdir -p target/reports
 rm -f target/reports/can-bridge.json
 VCAN_RW_DIRS="$repo/target/reports" scripts/vcan/run-with-vcan.sh bash -c '
     set -e
-    # The VM has a baseline x86-64 CPU: every binary below runs without AVX2 (issue 14).
+    # The VM has a baseline x86-64 CPU: every binary below runs without AVX2.
     if grep -qw avx2 /proc/cpuinfo; then echo "40-can: the VM CPU has AVX2; the no-AVX2 check needs VCAN_VM_CPU=qemu64" >&2; exit 1; fi
     "$1" --include-ignored --test-threads=1 --color never
     "$2" bench --iface vcan0 --rate-hz 1000 --seconds 5 --report

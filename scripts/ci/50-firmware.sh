@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Firmware (issue 5): builds the STM32F405 (int8, f32) and nRF51822 (int8) images, runs their
+# Firmware: builds the STM32F405 (int8, f32) and nRF51822 (int8) images, runs their
 # self-tests (golden actions and Q-values against the host's, SMLAD kernel against the portable
 # one) and the serial-link bad-frame tests in QEMU. Figures: target/reports/firmware.json.
 set -euo pipefail

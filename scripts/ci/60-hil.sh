@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Host-in-the-loop (issue 7): the simulator against the policy (in process, or the firmware in
+# Host-in-the-loop: the simulator against the policy (in process, or the firmware in
 # QEMU over its serial link), can-bridge, vcan0 and simulated drives. Lockstep runs must equal
 # eval's episodes; a full D3 episode through the firmware chain must reach the goal (needs the
 # shipped policy); killing the runner must stop the tracks within 200 ms simulated. All of it in

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The Python package (issue 17): the wheel built from python/ with maturin, installed, then
+# The Python package: the wheel built from python/ with maturin, installed, then
 # pytest (Gymnasium's env checker, determinism, equality with `host-trainer replay`, the vector
 # env against single envs, weights round trips through the Rust CLI from numpy and PyTorch, bad
 # input, a tiny Ray sweep, the SB3 example on a tiny budget) and the steps per second of the

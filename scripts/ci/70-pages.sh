@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Pages (issue 18): the replay, eval and training pages host-trainer writes, loaded from disk in
+# Pages: the replay, eval and training pages host-trainer writes, loaded from disk in
 # headless Chromium (Debian's) by Playwright: play, scrub, the robot drawn where the trajectory
 # says, replay links, no console errors. Screenshots: target/reports/page-*.png.
 set -euo pipefail

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Documentation (issue 19): the committed figures (README's table, docs/measurements.md) agree with
+# Documentation: the committed figures (README's table, docs/measurements.md) agree with
 # the reports this run wrote, and every guide's commands work as written. Runs last: it reads the
 # reports of every other part. Both checkers are first shown to fail on broken input.
 set -euo pipefail

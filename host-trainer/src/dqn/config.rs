@@ -142,7 +142,7 @@ pub struct DqnConfig {
     /// rank above the last of them (the finalists and the export stay the same); its learning
     /// curve point is then the best it could still have reached. Off by default: it halves the
     /// evaluations' episodes, but on the 2-core machine here the run took longer (640 s against
-    /// 595 s, policies/README.md), because the background judge only ever used time the rounds
+    /// 595 s, docs/experiments.md), because the background judge only ever used time the rounds
     /// left idle, and idle cores slowed the rounds. It pays where judging holds training up.
     pub select_stops_hopeless: bool,
     /// Polyak averaging: an exponential moving average of the online weights over about this

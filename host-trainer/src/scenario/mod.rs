@@ -542,7 +542,7 @@ mod tests {
         assert_eq!(randomized, Scenario::randomized(), "the built-in copy is the file");
         assert_eq!(randomized.nominal(), Scenario::default(), "only [randomize] differs from the default");
         let r = randomized.randomize.as_ref().unwrap();
-        // The floor on each range: at least this wide around the default.
+        // The floor the ranges were asked for: at least this wide around the default.
         let covers = |key: &str, lo: f32, hi: f32| {
             let [min, max] = r.ranges().find(|(k, _)| k == key).unwrap_or_else(|| panic!("{key} is not randomised")).1;
             assert!(min <= lo + 1e-6 && max >= hi - 1e-6, "{key} = [{min}, {max}] does not cover [{lo}, {hi}]");
