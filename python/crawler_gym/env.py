@@ -64,6 +64,8 @@ class CrawlerOverSphereEnv(gymnasium.Env):
     episode's first and last step, `scenario_values`: the values drawn for this episode's world.
 
     `segment`: "D1".."D5", "all" (drawn per episode) or a list; `scenario`: see `load_scenario`.
+    `scenario={"sensors": {"observation": "estimated"}}` (or a TOML file saying so) observes what
+    the robot itself can know: the modelled IMU and drive feedback through the state estimator.
     `reset(options={"entry_p_m": p})` starts the sphere at p metres across the belly instead.
     """
 

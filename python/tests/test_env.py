@@ -111,7 +111,7 @@ def test_bad_input_raises_an_exception_naming_the_problem(tmp_path):
         crawler_gym.CrawlerOverSphereEnv(scenario=broken)
     with pytest.raises(ValueError, match="cannot read scenario file"):
         crawler_gym.CrawlerOverSphereEnv(scenario=tmp_path / "missing.toml")
-    with pytest.raises(ValueError, match="observation"):
+    with pytest.raises(ValueError, match="perfect"):
         crawler_gym.CrawlerOverSphereEnv(observation="pixels")
     env = crawler_gym.CrawlerOverSphereEnv(segment="D1")
     with pytest.raises(RuntimeError, match="reset"):
@@ -125,3 +125,19 @@ def test_bad_input_raises_an_exception_naming_the_problem(tmp_path):
     vector.reset(seed=0)
     with pytest.raises(ValueError, match="2 integers"):
         vector.step(np.array([0, 0, 0]))
+
+
+def test_the_robots_own_estimate_is_observed_when_the_scenario_asks_for_it():
+    """`scenario={"sensors": {"observation": "estimated"}}`: the modelled IMU and drive feedback
+    through the state estimator. The world and its rewards are the true state's; what the policy
+    sees is not."""
+    actions = [4] * 10 + [3] * 40
+    truth = rollout(crawler_gym.CrawlerOverSphereEnv(segment="D3", scenario="default", observation="state"), 4, actions)
+    estimated = crawler_gym.CrawlerOverSphereEnv(segment="D3", scenario={"sensors": {"observation": "estimated"}}, observation="state")
+    estimate = rollout(estimated, 4, actions)
+    assert np.array_equal(truth[1], estimate[1]), "the same drive, the same world, the same rewards"
+    assert np.isfinite(estimate[0]).all()
+    assert not np.array_equal(truth[0][1:], estimate[0][1:]), "the estimate is not the simulator's state"
+    assert np.abs(truth[0] - estimate[0]).max() < 0.5, "but it follows it"
+    with pytest.raises(ValueError, match="perfect"):
+        crawler_gym.CrawlerOverSphereEnv(scenario={"sensors": {"observation": "perfect"}})
