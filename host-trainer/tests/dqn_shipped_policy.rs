@@ -219,13 +219,14 @@ fn summary(report: &EvalReport) -> serde_json::Value {
 /// Floors asserted in CI, below the shipped policy's measured figures by about the noise of their
 /// sample sizes (policies/README.md, baseline x86-64 build; f32: nominal reached 98.5-100% and
 /// went over 99-100% in every segment on either observation, randomised reached 83-94%, the
-/// estimate within 5 points of the true state per segment).
+/// estimate within 5 points of the true state per segment (int8: 7); 56 of 57 extremes on the
+/// estimate held, the 40 mm sphere not).
 /// At 40 starts an extreme's worst segment moves by a start or two between builds whose physics
 /// differs in the last bits.
 const ASSERTED_NOMINAL_REACHED: f64 = 0.96;
 const ASSERTED_NOMINAL_WENT_OVER: f64 = 0.96;
 const ASSERTED_RANDOMIZED_REACHED: f64 = 0.78;
-const ASSERTED_EXTREMES_MISSED: usize = 20;
+const ASSERTED_EXTREMES_MISSED: usize = 3;
 const ASSERTED_ESTIMATE_MAX_POINTS: f64 = 9.0;
 const ASSERTED_INT8_MAX_POINTS: f64 = 3.5;
 const ASSERTED_INT8_AGREEMENT: f64 = 0.985;
