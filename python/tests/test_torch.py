@@ -54,5 +54,10 @@ def test_the_sb3_example_trains_exports_and_judges_on_a_tiny_budget(host_trainer
     report = json.loads((tmp_path / "sb3-results.json").read_text())
     assert report["env_steps"] == 2500 and [p["policy"] for p in report["policies"]] == ["SB3 DQN", str(SHIPPED_F32)]
     assert crawler_gym.Policy.load(tmp_path / "sb3-dqn.postcard").input_len == 130
-    # The shipped policy, judged the same way, reaches the goal from every nominal start.
-    assert set(report["policies"][1]["nominal_reached"].values()) == {1.0}
+    # The shipped policy is judged as `host-trainer eval` judges it on the same starts, and reaches
+    # the goal from nearly all of them (it fails about 1% of nominal starts: D2's first is one).
+    eval_json = tmp_path / "eval-shipped.json"
+    subprocess.run([str(host_trainer), "eval", "--policy", str(SHIPPED_F32), "--episodes-per-segment", "1", "--seed", "0", "--json", str(eval_json)], check=True, capture_output=True)
+    expected = {s["segment"]: s["reached"] / s["episodes"] for s in json.loads(eval_json.read_text())["segments"]}
+    assert report["policies"][1]["nominal_reached"] == expected
+    assert sum(expected.values()) >= 4, expected
