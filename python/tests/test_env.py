@@ -111,7 +111,7 @@ def test_bad_input_raises_an_exception_naming_the_problem(tmp_path):
         crawler_gym.CrawlerOverSphereEnv(scenario=broken)
     with pytest.raises(ValueError, match="cannot read scenario file"):
         crawler_gym.CrawlerOverSphereEnv(scenario=tmp_path / "missing.toml")
-    with pytest.raises(ValueError, match="perfect"):
+    with pytest.raises(ValueError, match="observation"):
         crawler_gym.CrawlerOverSphereEnv(observation="pixels")
     env = crawler_gym.CrawlerOverSphereEnv(segment="D1")
     with pytest.raises(RuntimeError, match="reset"):
